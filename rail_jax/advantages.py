@@ -1,0 +1,34 @@
+"""Generalized advantage estimation (Schulman et al. 2016) over masked, time-major batches."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def gae(rewards, values, bootstrap, terminated, mask, gamma: float, lam: float):
+    """Advantages and value targets, all [T, B] except bootstrap [B].
+
+    values[t] = V(s_t); bootstrap = V(s_T), used where an episode is still running at the
+    horizon T (a time-limit cut, not a termination). A terminated step has no successor value
+    and stops the backward recursion, so the masked-out steps after it never leak in.
+    """
+    next_values = jnp.concatenate([values[1:], bootstrap[None]], axis=0)
+    keep = 1.0 - terminated.astype(values.dtype)
+    deltas = rewards + gamma * keep * next_values - values
+
+    def backward(carry, x):
+        delta, k, m = x
+        adv = jnp.where(m, delta + gamma * lam * k * carry, 0.0)
+        return adv, adv
+
+    _, adv = jax.lax.scan(backward, jnp.zeros_like(bootstrap), (deltas, keep, mask), reverse=True)
+    return adv, jnp.where(mask, adv + values, 0.0)
+
+
+def standardize(x, mask):
+    """(x − mean)/std over the valid entries; invalid entries become 0."""
+    n = jnp.maximum(jnp.sum(mask), 1)
+    mean = jnp.sum(jnp.where(mask, x, 0.0)) / n
+    std = jnp.sqrt(jnp.sum(jnp.where(mask, (x - mean) ** 2, 0.0)) / n)
+    return jnp.where(mask, (x - mean) / (std + 1e-8), 0.0)

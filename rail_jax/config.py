@@ -1,0 +1,158 @@
+"""Every setting of a run, typed, with defaults; `key=value` overrides from the command line.
+
+Settings left at None take the task's preset from the paper's Table 1 (see rail_jax.envs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import typing
+from typing import Optional
+
+from rail_jax import envs
+
+
+class ConfigError(ValueError):
+    """A bad setting; str() is the one-line message the CLIs print after 'error: '."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    env: str = "reacher"
+    lambda_cvar: Optional[float] = None  # None: Table 1 (reacher 0.25, hopper 0.5, ...)
+    alpha: float = 0.9
+    nu_lr: float = 0.01
+    nu_init: float = 0.0
+    nu_scale_by_lambda: bool = False  # True: the authors' code's ν step, scaled by λ_CVaR
+    seed: int = 0
+    num_envs: int = 64
+    iterations: Optional[int] = None  # None: Table 1 (reacher 200, humanoid 1500, ...)
+    expert: Optional[str] = None  # demonstrations (.npz); None: the env's shipped ones
+    expert_trajectories: Optional[int] = None  # None: Table 1 (reacher 18, humanoid 240, ...)
+    out: Optional[str] = None  # None: runs/<env>-<time>
+    resume: Optional[str] = None  # a run directory to continue from its last checkpoint
+    reward: str = "gail"  # "gail": imitate; "env": TRPO on the true reward (to train experts)
+    gamma: float = 0.995
+    gae_lambda: float = 0.97
+    max_kl: float = 0.01
+    cg_damping: float = 0.1
+    cg_iters: int = 10
+    line_search_steps: int = 10
+    policy_std: str = "network"  # "network": the paper's 2·Da outputs; "param": openai/imitation's
+    policy_ent_coef: float = 0.0
+    hidden: int = 100  # width of both hidden layers of every network
+    disc_lr: float = 0.01
+    disc_steps: int = 1
+    disc_ent_coef: float = 0.001
+    disc_cvar_grad: str = "exact"  # "exact": autodiff of the estimator; "paper": Appendix A.1
+    value_lr: float = 0.001
+    value_steps: int = 5
+    checkpoint_every: int = 50
+
+    def resolved(self) -> "Config":
+        """This config with Table 1's presets filled in for the settings left at None."""
+        t = envs.task(self.env)
+        return dataclasses.replace(
+            self,
+            lambda_cvar=t.lambda_cvar if self.lambda_cvar is None else self.lambda_cvar,
+            iterations=t.iterations if self.iterations is None else self.iterations,
+            expert_trajectories=(t.expert_trajectories if self.expert_trajectories is None
+                                 else self.expert_trajectories),
+        )
+
+
+_CHOICES = {
+    "env": tuple(envs.TASKS),
+    "reward": ("gail", "env"),
+    "policy_std": ("network", "param"),
+    "disc_cvar_grad": ("exact", "paper"),
+}
+
+_RANGES = {  # key: (test, what the value must be)
+    "alpha": (lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+    "lambda_cvar": (lambda v: v >= 0.0, ">= 0"),
+    "gamma": (lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
+    "gae_lambda": (lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
+    "nu_lr": (lambda v: v >= 0.0, ">= 0"),
+    "max_kl": (lambda v: v > 0.0, "> 0"),
+    "cg_damping": (lambda v: v >= 0.0, ">= 0"),
+    "policy_ent_coef": (lambda v: v >= 0.0, ">= 0"),
+    "disc_lr": (lambda v: v > 0.0, "> 0"),
+    "disc_ent_coef": (lambda v: v >= 0.0, ">= 0"),
+    "value_lr": (lambda v: v > 0.0, "> 0"),
+}
+_POSITIVE_INTS = ("num_envs", "iterations", "expert_trajectories", "cg_iters",
+                  "line_search_steps", "hidden", "disc_steps", "checkpoint_every")
+_NON_NEGATIVE_INTS = ("seed", "value_steps")
+
+
+def _fields():
+    hints = typing.get_type_hints(Config)
+    return {f.name: hints[f.name] for f in dataclasses.fields(Config)}
+
+
+def _base_type(tp):
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    return (args[0], True) if args else (tp, False)
+
+
+def _convert(key: str, text: str, tp):
+    base, optional = _base_type(tp)
+    if optional and text.lower() in ("none", ""):
+        return None
+    try:
+        if base is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        return base(text)
+    except ValueError:
+        raise ConfigError(f"{key}: expected {base.__name__}, got {text!r}") from None
+
+
+def validate(cfg: Config) -> Config:
+    """Checks choices and ranges; raises ConfigError naming the key."""
+    for key, choices in _CHOICES.items():
+        if getattr(cfg, key) not in choices:
+            raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got {getattr(cfg, key)!r}")
+    for key, (ok, what) in _RANGES.items():
+        value = getattr(cfg, key)
+        if value is not None and not ok(value):
+            raise ConfigError(f"{key}: must be {what}, got {value}")
+    for key in _POSITIVE_INTS + _NON_NEGATIVE_INTS:
+        value, low = getattr(cfg, key), 1 if key in _POSITIVE_INTS else 0
+        if value is not None and value < low:
+            raise ConfigError(f"{key}: must be >= {low}, got {value}")
+    return cfg
+
+
+def parse_overrides(argv: list[str], base: Config = Config()) -> Config:
+    """`key=value` strings on top of `base`; raises ConfigError for any bad one."""
+    fields, updates = _fields(), {}
+    for arg in argv:
+        key, sep, text = arg.partition("=")
+        if not sep:
+            raise ConfigError(f"{arg}: expected key=value")
+        if key not in fields:
+            near = difflib.get_close_matches(key, fields, n=1, cutoff=0.0)
+            raise ConfigError(f"{key}: unknown key; did you mean {near[0]}?")
+        updates[key] = _convert(key, text, fields[key])
+    return validate(dataclasses.replace(base, **updates))
+
+
+def help_text(prog: str) -> str:
+    lines = [f"usage: python -m {prog} [key=value ...]", "", "keys (default):"]
+    for f in dataclasses.fields(Config):
+        lines.append(f"  {f.name:<22} {f.default!r}")
+    lines.append("")
+    lines.append("None takes the task's preset from the paper's Table 1.")
+    return "\n".join(lines)
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict) -> Config:
+    return validate(Config(**d))

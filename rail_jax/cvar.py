@@ -1,0 +1,70 @@
+"""The CVaR term of RAIL: paper eqs. 5–8 and Appendix A.
+
+Sign conventions: a step's GAIL cost is c = log D_π(s, a) ≤ 0 (its reward −c ≥ 0) and a
+trajectory's cost R is eq. 6. The policy and ν minimize λ·H_α(R, ν); the discriminator
+maximizes it (eq. 8).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def discounted_cost(step_costs: jax.Array, mask: jax.Array, gamma: float) -> jax.Array:
+    """Paper eq. 6: R(ξ) = Σ_t γ^t c(s_t, a_t) over the valid steps; [T, B] -> [B]."""
+    discount = gamma ** jnp.arange(step_costs.shape[0], dtype=step_costs.dtype)
+    return jnp.sum(jnp.where(mask, step_costs, 0.0) * discount[:, None], axis=0)
+
+
+def h_alpha(costs: jax.Array, nu: jax.Array, alpha: jax.Array) -> jax.Array:
+    """Paper eq. 5 estimated on a sample: H_α(R, ν) = ν + E[(R − ν)⁺] / (1 − α)."""
+    return nu + jnp.mean(jnp.maximum(costs - nu, 0.0)) / (1.0 - alpha)
+
+
+def nu_gradient(costs: jax.Array, nu: jax.Array, alpha: jax.Array) -> jax.Array:
+    """Paper eq. A.3: ∂H_α/∂ν = 1 − E[1(R ≥ ν)] / (1 − α)."""
+    return 1.0 - jnp.mean((costs >= nu).astype(costs.dtype)) / (1.0 - alpha)
+
+
+def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda: bool):
+    """ν ← ν − lr·∂(·)/∂ν, one step of batch gradient descent.
+
+    The paper (Algorithm 1) descends ∂H_α/∂ν; the authors' code descends ∂(λ·H_α)/∂ν, so ν
+    stays put when λ = 0 (`scale_by_lambda=True`). Both have the α-quantile of R as fixed point.
+    """
+    grad = nu_gradient(costs, nu, alpha)
+    return nu - lr * (lam * grad if scale_by_lambda else grad)
+
+
+def policy_weights(costs, nu, alpha, lam) -> jax.Array:
+    """Paper eq. A.2: ∇_π λH_α = λ/(1−α)·E[∇ log P(ξ|π)·(R − ν)⁺].
+
+    ∇ log P(ξ|π) = Σ_t ∇ log π(a_t|s_t), so every step of trajectory ξ carries the same weight
+    w(ξ) = λ/(1−α)·(R(ξ) − ν)⁺, undiscounted and unnormalized, as in the authors' code. [B] -> [B].
+    """
+    return lam / (1.0 - alpha) * jnp.maximum(costs - nu, 0.0)
+
+
+def disc_objective(step_costs, mask, nu, alpha, gamma: float, mode: str) -> jax.Array:
+    """The discriminator's CVaR term H_α(R(D), ν) (eq. 8), whose gradient the discriminator ascends.
+
+    mode="exact": H_α of the sampled costs, differentiated by autodiff. d(x)⁺/dx is the
+    indicator 1(x > 0), held constant, so the gradient is E[1(R ≥ ν)·Σ_t γ^t ∇c_t]/(1−α), the
+    exact gradient of the estimator.
+
+    mode="paper": Appendix A.1 writes ∇_D R = (1 − γ^L)/(1 − γ)·∇_D c, i.e. it treats ∇c as
+    the same at every step of a trajectory. This surrogate has exactly that gradient, with ∇c
+    read as the trajectory's mean per-step gradient; its value is not H_α. (The authors'
+    released code is not reproduced here; see the README.)
+    """
+    costs = discounted_cost(step_costs, mask, gamma)
+    if mode == "exact":
+        return h_alpha(costs, nu, alpha)
+    if mode != "paper":
+        raise ValueError(f"disc_cvar_grad must be 'exact' or 'paper', got {mode!r}")
+    length = jnp.sum(mask, axis=0).astype(step_costs.dtype)
+    horizon = (1.0 - gamma**length) / (1.0 - gamma)
+    tail = jax.lax.stop_gradient((costs >= nu) * horizon)
+    mean_cost = jnp.sum(jnp.where(mask, step_costs, 0.0), axis=0) / jnp.maximum(length, 1.0)
+    return nu + jnp.mean(tail * mean_cost) / (1.0 - alpha)

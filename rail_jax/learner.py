@@ -1,0 +1,233 @@
+"""One RAIL iteration (paper Algorithm 1) as a pure function `train_step(state) -> (state, metrics)`.
+
+rollout → discriminator (Adam, with its CVaR term) → costs and R (eq. 6) with the updated D →
+GAE and value regression → TRPO on the standardized advantage minus the CVaR weights (eq. A.2)
+→ ν step (eq. A.3) → normalizer update. λ_CVaR = 0 gives GAIL's update exactly.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.training.acme import running_statistics
+from jax.flatten_util import ravel_pytree
+
+from rail_jax import advantages, cvar, envs, gail, metrics, networks, trpo
+from rail_jax.config import Config
+from rail_jax.rollout import Episodes, rollout
+from rail_jax.state import HParams, TrainState
+
+
+class Demos(NamedTuple):
+    """Expert demonstrations, right-padded: obs [N, T, Do], act [N, T, Da], length [N]."""
+
+    obs: jax.Array
+    act: jax.Array
+    length: jax.Array
+
+
+class Nets(NamedTuple):
+    policy: networks.Network
+    value: networks.Network
+    disc: networks.Network
+
+
+def make_nets(cfg: Config, env) -> Nets:
+    hidden = (cfg.hidden, cfg.hidden)
+    o, a = env.observation_size, env.action_size
+    return Nets(networks.make_policy(o, a, hidden, cfg.policy_std),
+                networks.make_value(o, hidden), networks.make_discriminator(o, a, hidden))
+
+
+def _optimizers(cfg: Config):
+    return optax.adam(cfg.value_lr), optax.adam(cfg.disc_lr)
+
+
+def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -> TrainState:
+    """A fresh state; lambda_cvar/alpha default to the config's and may be traced (sweeps)."""
+    cfg = cfg.resolved()
+    nets = make_nets(cfg, env)
+    value_tx, disc_tx = _optimizers(cfg)
+    key, kp, kv, kd = jax.random.split(key, 4)
+    value, disc = nets.value.init(kv), nets.disc.init(kd)
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    state = TrainState(
+        policy=nets.policy.init(kp), value=value, disc=disc,
+        value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
+        nu=f32(cfg.nu_init),
+        hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
+                   alpha=f32(cfg.alpha if alpha is None else alpha)),
+        norm=running_statistics.init_state(jnp.zeros((env.observation_size,), jnp.float32)),
+        key=key, iteration=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.float32),
+    )
+    # Python scalars (brax's normalizer holds one) and weak types would make the state that
+    # train_step returns a different jit signature from this one: a second compilation.
+    return jax.tree.map(lambda x: jnp.asarray(x, jnp.asarray(x).dtype), state)
+
+
+def make_act_fn(nets: Nets, state: TrainState, deterministic: bool = False):
+    def act(obs, key):
+        mean, log_std = nets.policy.apply(state.norm, state.policy, obs)
+        noise = 0.0 if deterministic else jax.random.normal(key, mean.shape)
+        return mean + jnp.exp(log_std) * noise, mean, log_std
+
+    return act
+
+
+def _flat_expert(demos: Demos):
+    n, t = demos.obs.shape[:2]
+    mask = jnp.arange(t)[None, :] < demos.length[:, None]
+    return demos.obs.reshape(n * t, -1), demos.act.reshape(n * t, -1), mask.reshape(-1)
+
+
+def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool):
+    """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5)."""
+    _, disc_tx = _optimizers(cfg)
+    e_obs, e_act, e_mask = expert
+
+    def loss_fn(params):
+        logits = nets.disc.apply(state.norm, params, ep.obs, ep.env_action)
+        e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
+        loss, acc = gail.disc_loss(logits, ep.mask, e_logits, e_mask, cfg.disc_ent_coef)
+        if with_cvar:
+            h = cvar.disc_objective(gail.step_cost(logits), ep.mask, state.nu, state.hp.alpha,
+                                    cfg.gamma, cfg.disc_cvar_grad)
+            loss = loss - state.hp.lambda_cvar * h
+        return loss, acc
+
+    def step(carry, _):
+        params, opt = carry
+        (loss, acc), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        updates, opt = disc_tx.update(grads, opt, params)
+        return (optax.apply_updates(params, updates), opt), (loss, acc)
+
+    (params, opt), (loss, acc) = jax.lax.scan(step, (state.disc, state.disc_opt), None,
+                                              length=cfg.disc_steps)
+    return params, opt, loss[-1], acc[0]
+
+
+def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets):
+    value_tx, _ = _optimizers(cfg)
+
+    def loss_fn(params):
+        v = nets.value.apply(state.norm, params, ep.obs, time_frac)
+        return jnp.sum(jnp.where(ep.mask, (v - targets) ** 2, 0.0)) / jnp.maximum(ep.mask.sum(), 1)
+
+    def step(carry, _):
+        params, opt = carry
+        loss, grads = jax.value_and_grad(loss_fn)(params)
+        updates, opt = value_tx.update(grads, opt, params)
+        return (optax.apply_updates(params, updates), opt), loss
+
+    (params, opt), loss = jax.lax.scan(step, (state.value, state.value_opt), None,
+                                       length=cfg.value_steps)
+    return params, opt, (loss[-1] if cfg.value_steps else jnp.float32(0.0))
+
+
+def _update_policy(cfg, nets, state, ep: Episodes, adv):
+    """TRPO on the surrogate E[π_θ/π_old · adv] (+ entropy bonus) (Algorithm 1, line 6)."""
+    theta0, unravel = ravel_pytree(state.policy)
+    n = jnp.maximum(ep.mask.sum(), 1)
+    old_logp = networks.gaussian_log_prob(ep.mean, ep.log_std, ep.action)
+
+    def masked_mean(x):
+        return jnp.sum(jnp.where(ep.mask, x, 0.0)) / n
+
+    def dist(theta):
+        return nets.policy.apply(state.norm, unravel(theta), ep.obs)
+
+    def surrogate(theta):
+        mean, log_std = dist(theta)
+        ratio = jnp.exp(networks.gaussian_log_prob(mean, log_std, ep.action) - old_logp)
+        return masked_mean(ratio * adv + cfg.policy_ent_coef * networks.gaussian_entropy(log_std))
+
+    def kl(theta):
+        mean, log_std = dist(theta)
+        return masked_mean(networks.gaussian_kl(ep.mean, ep.log_std, mean, log_std))
+
+    theta, info = trpo.trpo_step(surrogate, kl, theta0, cfg.max_kl, cfg.cg_damping,
+                                 cfg.cg_iters, cfg.line_search_steps)
+    entropy = masked_mean(networks.gaussian_entropy(dist(theta)[1]))
+    return unravel(theta), info, entropy
+
+
+def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True):
+    """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
+
+    with_cvar=False leaves the CVaR terms out of the program altogether (plain GAIL); it exists
+    so tests can check that λ_CVaR = 0 reproduces it. reward="env" trains on the true reward
+    (no discriminator, no CVaR): that is how experts are trained.
+    """
+    cfg = cfg.resolved()
+    nets = make_nets(cfg, env)
+    length = envs.task(cfg.env).episode_length
+    imitate = cfg.reward == "gail"
+    if imitate and demos is None:
+        raise ValueError("reward='gail' needs expert demonstrations")
+    expert = _flat_expert(demos) if imitate else None
+    with_cvar = with_cvar and imitate
+
+    def train_step(state: TrainState):
+        key, k_roll = jax.random.split(state.key)
+        ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length)
+        m = {}
+        if imitate:
+            disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
+                cfg, nets, state, ep, expert, with_cvar)
+            logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
+            step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
+            rewards = -step_cost
+        else:
+            disc, disc_opt = state.disc, state.disc_opt
+            step_cost, rewards = -ep.reward, ep.reward
+        traj_cost = cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)
+
+        t = jnp.arange(length, dtype=jnp.float32)
+        time_frac = jnp.broadcast_to((t / length)[:, None], ep.mask.shape)
+        values = nets.value.apply(state.norm, state.value, ep.obs, time_frac)
+        bootstrap = nets.value.apply(state.norm, state.value, ep.final_obs,
+                                     jnp.ones((cfg.num_envs,), jnp.float32))
+        adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
+                                      cfg.gamma, cfg.gae_lambda)
+        value, value_opt, m["train/value_loss"] = _update_value(cfg, nets, state, ep,
+                                                                time_frac, targets)
+
+        adv = advantages.standardize(adv, ep.mask)
+        nu = state.nu
+        if with_cvar:
+            w = cvar.policy_weights(traj_cost, state.nu, state.hp.alpha, state.hp.lambda_cvar)
+            adv = jnp.where(ep.mask, adv - w[None, :], 0.0)
+            nu = cvar.nu_step(state.nu, traj_cost, state.hp.alpha, state.hp.lambda_cvar,
+                              cfg.nu_lr, cfg.nu_scale_by_lambda)
+            m["train/cvar_weight_mean"] = jnp.mean(w)
+            m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha)
+        policy, info, entropy = _update_policy(cfg, nets, state, ep, adv)
+
+        norm = running_statistics.update(state.norm, ep.obs, weights=ep.mask.astype(jnp.float32))
+        true_cost = -ep.returns
+        var, cvar_true = metrics.var_cvar(true_cost, state.hp.alpha)
+        steps = ep.mask.sum().astype(jnp.float32)
+        m.update({
+            "train/return_mean": jnp.mean(ep.returns),
+            "train/return_std": jnp.std(ep.returns),
+            "train/episode_length": jnp.mean(ep.lengths.astype(jnp.float32)),
+            "train/gail_cost_mean": jnp.mean(traj_cost),
+            "train/true_cost_var": var,
+            "train/true_cost_cvar": cvar_true,
+            "train/nu": nu,
+            "train/kl": info.kl,
+            "train/step_accepted": info.accepted.astype(jnp.float32),
+            "train/surrogate_gain": info.improvement,
+            "train/entropy": entropy,
+            "train/env_steps": state.env_steps + steps,
+        })
+        new_state = state.replace(
+            policy=policy, value=value, disc=disc, value_opt=value_opt, disc_opt=disc_opt,
+            nu=nu, norm=norm, key=key, iteration=state.iteration + 1,
+            env_steps=state.env_steps + steps)
+        return new_state, m
+
+    return train_step

@@ -1,0 +1,57 @@
+"""B complete episodes at once: one lax.scan over a vmapped env.step (Algorithm 1, line 3)."""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Episodes(NamedTuple):
+    """Time-major [T, B, ...] batch of B episodes cut at T steps."""
+
+    obs: jax.Array  # s_t, zeroed where mask is False
+    action: jax.Array  # the Gaussian sample a_t (unclipped), for log-probabilities
+    env_action: jax.Array  # a_t clipped to the action box: what the env and D see
+    mean: jax.Array  # the behaviour policy's mean at s_t, for the KL
+    log_std: jax.Array
+    reward: jax.Array  # true env reward
+    terminated: jax.Array  # the episode ended at step t by the env (not by the horizon)
+    mask: jax.Array  # step t happened: the episode had not ended before t
+    final_obs: jax.Array  # [B, Do] s_T, for the value bootstrap at the horizon
+
+    @property
+    def returns(self):
+        return jnp.sum(jnp.where(self.mask, self.reward, 0.0), axis=0)
+
+    @property
+    def lengths(self):
+        return jnp.sum(self.mask, axis=0)
+
+
+def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int) -> Episodes:
+    """Runs `num_envs` episodes of at most `length` steps.
+
+    act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch.
+    Envs keep stepping after they terminate (brax has no per-env stop), and those steps are
+    masked out; their observations are zeroed so that nothing downstream sees a diverged state.
+    """
+    reset_key, scan_key = jax.random.split(key)
+    state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    alive = jnp.ones((num_envs,), bool)
+
+    def step(carry, k):
+        state, alive = carry
+        obs = jnp.where(alive[:, None], state.obs, 0.0)
+        action, mean, log_std = act_fn(obs, k)
+        env_action = jnp.clip(action, -1.0, 1.0)
+        state = jax.vmap(env.step)(state, env_action)
+        done = state.done > 0
+        out = (obs, action, env_action, mean, log_std, jnp.where(alive, state.reward, 0.0),
+               alive & done, alive)
+        return (state, alive & ~done), out
+
+    (state, alive), out = jax.lax.scan(step, (state, alive), jax.random.split(scan_key, length))
+    final_obs = jnp.where(alive[:, None], state.obs, 0.0)
+    return Episodes(*out, final_obs=final_obs)

@@ -1,0 +1,32 @@
+"""The one pytree a run advances: networks, optimizer states, ν, normalizer, key, counters."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+from brax.training.acme import running_statistics
+from flax import struct
+
+
+@struct.dataclass
+class HParams:
+    """Settings a sweep varies, kept as traced leaves so one compiled step serves all members."""
+
+    lambda_cvar: jax.Array
+    alpha: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    policy: Any
+    value: Any
+    disc: Any
+    value_opt: Any
+    disc_opt: Any
+    nu: jax.Array
+    hp: HParams
+    norm: running_statistics.RunningStatisticsState
+    key: jax.Array
+    iteration: jax.Array
+    env_steps: jax.Array
