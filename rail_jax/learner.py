@@ -57,7 +57,7 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -
     state = TrainState(
         policy=nets.policy.init(kp), value=value, disc=disc,
         value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
-        nu=f32(cfg.nu_init),
+        nu=f32(0.0 if cfg.nu_init is None else cfg.nu_init),
         hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
                    alpha=f32(cfg.alpha if alpha is None else alpha)),
         norm=running_statistics.init_state(jnp.zeros((env.observation_size,), jnp.float32)),
@@ -154,6 +154,18 @@ def _update_policy(cfg, nets, state, ep: Episodes, adv):
     return unravel(theta), info, entropy
 
 
+def _first_nu(cfg, nets, state, ep: Episodes):
+    """ν₀ = VaR_α of the first batch's trajectory costs R, the minimizer of H_α on that sample.
+
+    With ν₀ = 0 and lr 0.01, ν would need thousands of iterations to come down to costs of
+    order −100 (R ≤ 0 since c = log D ≤ 0): until then no trajectory has R ≥ ν and the CVaR
+    terms are identically zero.
+    """
+    logits = nets.disc.apply(state.norm, state.disc, ep.obs, ep.env_action)
+    costs = cvar.discounted_cost(gail.step_cost(logits), ep.mask, cfg.gamma)
+    return metrics.var_cvar(costs, state.hp.alpha)[0]
+
+
 def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True):
     """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
 
@@ -174,6 +186,9 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
         key, k_roll = jax.random.split(state.key)
         ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length)
         m = {}
+        if with_cvar and cfg.nu_init is None:
+            state = state.replace(nu=jax.lax.cond(
+                state.iteration == 0, lambda: _first_nu(cfg, nets, state, ep), lambda: state.nu))
         if imitate:
             disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
                 cfg, nets, state, ep, expert, with_cvar)

@@ -1,0 +1,26 @@
+# Every target creates (or reuses) .venv from pyproject.toml.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev,plots]'
+	touch $(STAMP)
+
+# The main job, sized for a 2-core CPU: GAIL+CVaR (RAIL) on Reacher from the shipped demonstrations.
+run: $(STAMP)
+	$(BIN)/python -m rail_jax.train env=reacher num_envs=64 iterations=200 out=runs/reacher-rail
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check rail_jax tests experiments
+
+clean:
+	rm -rf $(VENV) runs

@@ -1,0 +1,155 @@
+"""Expert demonstrations: strict .npz I/O in openai/imitation's layout, and sampling from an expert.
+
+    python -m rail_jax.demos env=reacher expert=RUN_DIR n=18 [seed=0] [mode=stochastic] [out=FILE]
+
+Layout: obs_B_T_Do, a_B_T_Da, r_B_T, len_B (right-padded with zeros), plus `meta`, a JSON
+string (env, sizes, episode length, expert return mean and std, seed, mode, version).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import zipfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import rail_jax
+from rail_jax import checkpoint, envs, learner
+from rail_jax.config import Config, ConfigError, from_dict
+from rail_jax.rollout import rollout
+
+KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
+SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
+
+
+class DemoError(ValueError):
+    """A demonstration file that cannot be used; str() names the file and the problem."""
+
+
+def shipped_path(env_name: str) -> Path:
+    return SHIPPED / env_name / "demos.npz"
+
+
+def save(path: str | Path, obs, act, rew, length, meta: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:  # a file object keeps numpy from appending ".npz"
+        np.savez_compressed(f, obs_B_T_Do=np.asarray(obs, np.float32),
+                            a_B_T_Da=np.asarray(act, np.float32), r_B_T=np.asarray(rew, np.float32),
+                            len_B=np.asarray(length, np.int32), meta=np.array(json.dumps(meta)))
+
+
+def load(path: str | Path, env_name: str | None = None):
+    """Reads and checks a demonstration file; returns (learner.Demos, meta).
+
+    Raises DemoError for a missing, truncated or non-npz file, a missing key, inconsistent
+    shapes or lengths, NaN/inf, or sizes that do not match `env_name`'s observation/action.
+    """
+    path = Path(path)
+
+    def fail(problem):
+        raise DemoError(f"{path}: {problem}")
+
+    if not path.is_file():
+        fail("no such file")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            missing = [k for k in KEYS if k not in f.files]
+            if missing:
+                fail(f"missing key(s) {', '.join(missing)}")
+            arrays = {k: f[k] for k in KEYS}
+            meta = json.loads(str(f["meta"])) if "meta" in f.files else {}
+    except DemoError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as e:
+        fail(f"not a readable .npz file ({type(e).__name__}: {e})")
+    obs, act, rew, length = (arrays[k] for k in KEYS)
+    if obs.ndim != 3 or act.ndim != 3 or rew.ndim != 2 or length.ndim != 1:
+        fail(f"expected ranks 3, 3, 2, 1 for {', '.join(KEYS)}; got "
+             f"{obs.ndim}, {act.ndim}, {rew.ndim}, {length.ndim}")
+    b, t = obs.shape[:2]
+    if act.shape[:2] != (b, t) or rew.shape != (b, t) or length.shape != (b,):
+        fail(f"inconsistent shapes: obs {obs.shape}, actions {act.shape}, rewards {rew.shape}, "
+             f"lengths {length.shape}")
+    if b == 0:
+        fail("holds no trajectories")
+    if not np.issubdtype(length.dtype, np.integer) or length.min() < 1 or length.max() > t:
+        fail(f"lengths must be integers in [1, {t}]")
+    for k, x in (("obs_B_T_Do", obs), ("a_B_T_Da", act), ("r_B_T", rew)):
+        if not np.all(np.isfinite(x)):
+            fail(f"{k} holds NaN or inf")
+    if env_name is not None:
+        env = envs.make(env_name)
+        if obs.shape[2] != env.observation_size or act.shape[2] != env.action_size:
+            fail(f"observation/action sizes {obs.shape[2]}/{act.shape[2]} do not match {env_name}'s "
+                 f"{env.observation_size}/{env.action_size}")
+    demos = learner.Demos(jnp.asarray(obs), jnp.asarray(act), jnp.asarray(length, jnp.int32))
+    return demos, meta
+
+
+def sample(cfg: Config, env, state, n: int, key: jax.Array, deterministic: bool):
+    """n full episodes of a trained policy: (obs, env actions, rewards, lengths) as NumPy, padded."""
+    nets = learner.make_nets(cfg, env)
+    length = envs.task(cfg.env).episode_length
+    act = learner.make_act_fn(nets, state, deterministic)
+    ep = jax.jit(lambda k: rollout(env, act, k, n, length))(key)
+    mask = np.asarray(ep.mask).T
+    swap = lambda x: np.asarray(x).swapaxes(0, 1)  # noqa: E731  time-major -> batch-major
+    obs = swap(ep.obs) * mask[..., None]
+    act_ = swap(ep.env_action) * mask[..., None]
+    return obs, act_, swap(ep.reward) * mask, mask.sum(1)
+
+
+def load_expert(run_dir: str | Path):
+    """(config, env, state) of a run directory's last checkpoint."""
+    run_dir = Path(run_dir)
+    try:
+        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+    except (OSError, ValueError, TypeError) as e:
+        raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
+    env = envs.make(cfg.env)
+    like = learner.init_state(cfg, env, jax.random.PRNGKey(0))
+    state = checkpoint.restore_latest(run_dir, like)
+    if state is None:
+        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+    return cfg, env, state
+
+
+def main(argv: list[str]) -> int:
+    args = dict(env=None, expert=None, n=None, seed="0", mode="stochastic", out=None)
+    try:
+        for a in argv:
+            k, sep, v = a.partition("=")
+            if not sep or k not in args:
+                raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
+            args[k] = v
+        if args["expert"] is None:
+            raise ConfigError("expert: required (a run directory trained with reward=env)")
+        if args["mode"] not in ("stochastic", "mean"):
+            raise ConfigError("mode: must be stochastic or mean")
+        cfg, env, state = load_expert(args["expert"])
+        if args["env"] not in (None, cfg.env):
+            raise ConfigError(f"env: the expert was trained on {cfg.env}, not {args['env']}")
+        n = int(args["n"]) if args["n"] else envs.task(cfg.env).expert_trajectories
+        seed = int(args["seed"])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    obs, act, rew, length = sample(cfg, env, state, n, jax.random.PRNGKey(seed), args["mode"] == "mean")
+    returns = rew.sum(1)
+    meta = dict(env=cfg.env, obs_size=env.observation_size, act_size=env.action_size,
+                episode_length=envs.task(cfg.env).episode_length,
+                expert_return_mean=float(returns.mean()), expert_return_std=float(returns.std()),
+                seed=seed, mode=args["mode"], expert=str(args["expert"]), version=rail_jax.__version__)
+    out = Path(args["out"] or shipped_path(cfg.env))
+    save(out, obs, act, rew, length, meta)
+    print(f"wrote {n} trajectories to {out}: return {returns.mean():.2f} ± {returns.std():.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,74 @@
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rail_jax import envs, learner
+from rail_jax.config import Config
+from rail_jax.rollout import rollout
+
+TINY = Config(env="reacher", num_envs=8, iterations=2, value_steps=2)
+
+
+def _step(cfg, env, demos, with_cvar=True):
+    return jax.jit(learner.make_train_step(cfg, env, demos, with_cvar))
+
+
+def test_train_step_compiles_once(reacher, reacher_demos):
+    step = _step(TINY, reacher, reacher_demos[0])
+    state = learner.init_state(TINY, reacher, jax.random.PRNGKey(0))
+    for _ in range(3):
+        state, m = step(state)
+    assert step._cache_size() == 1
+    assert int(state.iteration) == 3
+    assert all(np.isfinite(float(v)) for v in m.values())
+
+
+def test_lambda_zero_is_gail_exactly(reacher, reacher_demos):
+    d = reacher_demos[0]
+    cfg = dataclasses.replace(TINY, lambda_cvar=0.0)
+    s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(1))
+    rail = _step(cfg, reacher, d)
+    gail = _step(cfg, reacher, d, with_cvar=False)
+    a, b = s0, s0
+    for _ in range(2):
+        a, _ = rail(a)
+        b, _ = gail(b)
+    for x, y in zip(jax.tree.leaves((a.policy, a.value, a.disc)),
+                    jax.tree.leaves((b.policy, b.value, b.disc)), strict=True):
+        np.testing.assert_array_equal(x, y)
+    # And the CVaR terms do act when λ > 0, so the comparison above can fail.
+    c, _ = rail(s0.replace(hp=s0.hp.replace(lambda_cvar=jnp.float32(5.0))))
+    c, _ = rail(c)
+    assert not np.allclose(ravel(c.policy), ravel(a.policy))
+    assert not np.allclose(ravel(c.disc), ravel(a.disc))
+
+
+def ravel(tree):
+    return np.concatenate([np.ravel(x) for x in jax.tree.leaves(tree)])
+
+
+@pytest.fixture(scope="module")
+def hopper():
+    return envs.make("hopper")
+
+
+def test_rollout_masks_after_termination(hopper):
+    def act(obs, key):
+        a = 3.0 * jax.random.normal(key, (obs.shape[0], hopper.action_size))
+        return a, a, jnp.zeros_like(a)
+
+    ep = jax.jit(lambda k: rollout(hopper, act, k, 16, 200))(jax.random.PRNGKey(0))
+    mask, term = np.asarray(ep.mask), np.asarray(ep.terminated)
+    assert term.sum() > 0, "random hopper episodes should fall within 200 steps"
+    assert np.all(mask[1:] <= mask[:-1]), "a step follows only a step that happened"
+    assert np.all(term.sum(0) <= 1) and np.all(term <= mask)
+    lengths = mask.sum(0)
+    for j in np.flatnonzero(term.any(0)):
+        assert term[lengths[j] - 1, j], "termination is the last valid step"
+    assert np.all(np.asarray(ep.obs)[~mask] == 0)
+    assert np.all(np.asarray(ep.reward)[~mask] == 0)
+    np.testing.assert_allclose(ep.returns, np.where(mask, ep.reward, 0).sum(0), rtol=1e-6)
+    assert np.all(np.abs(np.asarray(ep.env_action)) <= 1.0)

@@ -1,0 +1,67 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from rail_jax import networks, trpo
+
+
+def test_conjugate_gradient_matches_dense_solve():
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.normal(size=(12, 12)))
+    a = jnp.asarray(q @ np.diag(np.linspace(1.0, 5.0, 12)) @ q.T, jnp.float32)
+    b = jnp.asarray(rng.normal(size=12), jnp.float32)
+    x = trpo.conjugate_gradient(lambda v: a @ v, b, iters=12)
+    np.testing.assert_allclose(x, jnp.linalg.solve(a, b), rtol=1e-4, atol=1e-4)
+    # Ten iterations (our default) already get close on a well-conditioned system.
+    x10 = trpo.conjugate_gradient(lambda v: a @ v, b, iters=10)
+    assert float(jnp.linalg.norm(a @ x10 - b)) < 1e-2 * float(jnp.linalg.norm(b))
+
+
+def _tiny_policy():
+    net = networks.make_policy(3, 2, (4,), "network")
+    params = net.init(jax.random.PRNGKey(0))
+    theta, unravel = ravel_pytree(params)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (16, 3))
+    norm = type("Norm", (), {"mean": jnp.zeros(3), "std": jnp.ones(3)})()
+    old_mean, old_log_std = net.apply(norm, params, obs)
+
+    def kl(t):
+        mean, log_std = net.apply(norm, unravel(t), obs)
+        return jnp.mean(networks.gaussian_kl(old_mean, old_log_std, mean, log_std))
+
+    return theta, kl
+
+
+def test_fisher_vector_product_matches_hessian_of_kl():
+    theta, kl = _tiny_policy()
+    hessian = jax.hessian(kl)(theta)
+    fvp = trpo.fisher_vector_product(kl, theta, damping=0.1)
+    for seed in range(3):
+        v = jax.random.normal(jax.random.PRNGKey(seed), theta.shape)
+        np.testing.assert_allclose(fvp(v), hessian @ v + 0.1 * v, rtol=1e-4, atol=1e-6)
+
+
+def test_line_search_keeps_old_parameters_when_nothing_is_acceptable():
+    theta = jnp.array([1.0, -2.0])
+    surrogate = lambda t: -jnp.sum(t**2)  # noqa: E731
+    kl = lambda t: jnp.sum((t - theta) ** 2)  # noqa: E731
+    uphill = theta  # moving along +theta makes the surrogate worse at every step size
+    new, info = trpo.line_search(surrogate, kl, theta, uphill, max_kl=1.0, max_backtracks=10)
+    assert not bool(info.accepted) and int(info.backtracks) == 10
+    np.testing.assert_array_equal(new, theta)
+    # A good direction whose full step breaks the KL bound is shrunk until it holds.
+    new, info = trpo.line_search(surrogate, kl, theta, -theta, max_kl=0.1, max_backtracks=10)
+    assert bool(info.accepted) and float(kl(new)) <= 0.1 and float(info.improvement) > 0
+    np.testing.assert_allclose(new, theta * (1 - 0.5 ** int(info.backtracks - 1)), rtol=1e-6)
+
+
+def test_trpo_step_lands_on_the_kl_boundary():
+    theta, kl = _tiny_policy()
+    direction = jax.random.normal(jax.random.PRNGKey(5), theta.shape)
+    surrogate = lambda t: jnp.vdot(direction, t)  # noqa: E731
+    new, info = trpo.trpo_step(surrogate, kl, theta, max_kl=0.01, damping=0.1, cg_iters=10,
+                               max_backtracks=10)
+    assert bool(info.accepted) and float(info.improvement) > 0
+    # The natural-gradient step is scaled to the boundary of the quadratic model of the KL.
+    assert int(info.backtracks) <= 2 and 0.002 < float(info.kl) <= 0.01
