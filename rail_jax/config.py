@@ -8,7 +8,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import typing
-from typing import Optional
 
 from rail_jax import envs
 
@@ -20,18 +19,18 @@ class ConfigError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class Config:
     env: str = "reacher"
-    lambda_cvar: Optional[float] = None  # None: Table 1 (reacher 0.25, hopper 0.5, ...)
+    lambda_cvar: float | None = None  # None: Table 1 (reacher 0.25, hopper 0.5, ...)
     alpha: float = 0.9
     nu_lr: float = 0.01
-    nu_init: Optional[float] = None  # None: VaR_alpha of the first batch's costs R (see README)
+    nu_init: float | None = None  # None: VaR_alpha of the first batch's costs R (see README)
     nu_scale_by_lambda: bool = False  # True: the authors' code's ν step, scaled by λ_CVaR
     seed: int = 0
     num_envs: int = 64
-    iterations: Optional[int] = None  # None: Table 1 (reacher 200, humanoid 1500, ...)
-    expert: Optional[str] = None  # demonstrations (.npz); None: the env's shipped ones
-    expert_trajectories: Optional[int] = None  # None: Table 1 (reacher 18, humanoid 240, ...)
-    out: Optional[str] = None  # None: runs/<env>-<time>
-    resume: Optional[str] = None  # a run directory to continue from its last checkpoint
+    iterations: int | None = None  # None: Table 1 (reacher 200, humanoid 1500, ...)
+    expert: str | None = None  # demonstrations (.npz); None: the env's shipped ones
+    expert_trajectories: int | None = None  # None: Table 1 (reacher 18, humanoid 240, ...)
+    out: str | None = None  # None: runs/<env>-<time>
+    resume: str | None = None  # a run directory to continue from its last checkpoint
     reward: str = "gail"  # "gail": imitate; "env": TRPO on the true reward (to train experts)
     gamma: float = 0.995
     gae_lambda: float = 0.97
@@ -50,7 +49,7 @@ class Config:
     value_steps: int = 5
     checkpoint_every: int = 50
 
-    def resolved(self) -> "Config":
+    def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""
         t = envs.task(self.env)
         return dataclasses.replace(

@@ -7,7 +7,8 @@ candidate both improves the surrogate and satisfies the KL constraint.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

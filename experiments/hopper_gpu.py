@@ -1,0 +1,120 @@
+"""GPU check of the trainer on Hopper: raw simulation vs training throughput, same env and batch.
+
+    python experiments/hopper_gpu.py OUT_DIR [num_envs=2048] [expert_seconds=200] [iterations=20]
+
+1. raw simulation: B envs, 1000 steps of uniform random actions in one jitted lax.scan (timed
+   after a warm-up call on inputs of the same types);
+2. a quick Hopper expert: TRPO on the true reward for `expert_seconds`, and 25 demonstrations;
+3. `python -m rail_jax.train env=hopper num_envs=B iterations=N expert=...`, the real CLI;
+   training throughput is taken over iterations 3..N (compilation excluded).
+Writes OUT_DIR/hopper-train-vs-sim.json.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rail_jax import checkpoint, demos, envs, train
+from rail_jax.config import Config
+
+
+def raw_sim_steps_per_s(env, num_envs: int, length: int) -> float:
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(k0, num_envs))
+
+        def body(s, k):
+            a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1, maxval=1)
+            s = jax.vmap(env.step)(s, a)
+            return s, s.reward
+
+        _, r = jax.lax.scan(body, state, jax.random.split(k1, length))
+        return r.sum()
+
+    run = jax.jit(run)
+    run(jax.random.PRNGKey(0)).block_until_ready()  # compile
+    times = []
+    for i in range(3):
+        t = time.perf_counter()
+        run(jax.random.PRNGKey(i + 1)).block_until_ready()
+        times.append(time.perf_counter() - t)
+    return num_envs * length / min(times)
+
+
+def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations: int = 20):
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env, length = envs.make("hopper"), envs.task("hopper").episode_length
+    sim = raw_sim_steps_per_s(env, num_envs, length)
+    print(f"raw simulation: {sim:,.0f} steps/s at {num_envs} envs", flush=True)
+
+    t0, expert_dir = time.time(), out / "expert"
+    cfg = Config(env="hopper", reward="env", num_envs=num_envs, iterations=10_000,
+                 out=str(expert_dir), checkpoint_every=5).resolved()
+
+    class Done(Exception):
+        pass
+
+    def stop_after(it, m):
+        train.print_progress(it, cfg.iterations, m)
+        if time.time() - t0 > expert_seconds and it % cfg.checkpoint_every == 0:
+            raise Done
+
+    try:
+        train.run(cfg, progress_fn=stop_after)
+    except Done:
+        pass
+    expert_iters = checkpoint.manager(expert_dir).latest_step()  # demos come from this one
+    demo_path = out / "hopper-demos.npz"
+    subprocess.run([sys.executable, "-m", "rail_jax.demos", f"expert={expert_dir}", "n=25",
+                    f"out={demo_path}"], check=True)
+    _, meta = demos.load(demo_path, "hopper")
+
+    run_dir = out / "gail"
+    cmd = [sys.executable, "-m", "rail_jax.train", "env=hopper", f"num_envs={num_envs}",
+           f"iterations={iterations}", f"expert={demo_path}", f"out={run_dir}"]
+    subprocess.run(cmd, check=True)
+    rows = [json.loads(x) for x in open(run_dir / "metrics.jsonl")]
+    wall = np.array([r["train/wall_s"] for r in rows])
+    valid = np.array([r["train/env_steps"] for r in rows])
+    steady = slice(2, None)  # iterations 3..N
+    dt = wall[-1] - wall[1]
+    train_sim = num_envs * length * (len(rows) - 2) / dt
+    train_valid = (valid[-1] - valid[1]) / dt
+    result = {
+        "env": "hopper", "num_envs": num_envs, "episode_length": length,
+        "sim_steps_per_s": sim,
+        "train_steps_per_s": train_sim,
+        "train_valid_steps_per_s": train_valid,
+        "train_over_sim": train_sim / sim,
+        "seconds_per_iteration": float(np.mean(np.diff(wall)[1:])),
+        "iterations_timed": len(rows[steady]),
+        "expert": {"iterations": expert_iters, "seconds": expert_seconds,
+                   "demo_return_mean": meta["expert_return_mean"],
+                   "demo_return_std": meta["expert_return_std"]},
+        "gail_return_first_last": [rows[0]["train/return_mean"], rows[-1]["train/return_mean"]],
+        "card": jax.devices()[0].device_kind,
+        "jax": jax.__version__,
+        "commit": os.environ.get("COMMIT", "unknown"),
+        "date": time.strftime("%Y-%m-%d"),
+        "command": " ".join(["python -m rail_jax.train"] + cmd[3:]),
+        "notes": "train_steps_per_s counts every simulated step (B x 1000 per iteration, as the "
+                 "raw simulation does); train_valid_steps_per_s counts only steps before each "
+                 "episode's termination.",
+    }
+    (out / "hopper-train-vs-sim.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    kw = dict(a.split("=", 1) for a in sys.argv[2:])
+    main(sys.argv[1], int(kw.get("num_envs", 2048)), float(kw.get("expert_seconds", 200)),
+         int(kw.get("iterations", 20)))

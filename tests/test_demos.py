@@ -1,0 +1,68 @@
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from rail_jax import demos
+
+
+def _write(path, **over):
+    arrays = dict(obs_B_T_Do=np.zeros((3, 50, 11), np.float32), a_B_T_Da=np.zeros((3, 50, 2)),
+                  r_B_T=np.zeros((3, 50)), len_B=np.array([50, 20, 1]))
+    arrays.update(over)
+    arrays = {k: v for k, v in arrays.items() if v is not None}
+    with open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    return path
+
+
+def test_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    obs, act, rew = rng.normal(size=(4, 50, 11)), rng.normal(size=(4, 50, 2)), rng.normal(size=(4, 50))
+    meta = {"env": "reacher", "seed": 3}
+    demos.save(tmp_path / "d.npz", obs, act, rew, [50, 10, 3, 1], meta)
+    d, m = demos.load(tmp_path / "d.npz", "reacher")
+    np.testing.assert_allclose(d.obs, obs, rtol=1e-6)
+    np.testing.assert_allclose(d.act, act, rtol=1e-6)
+    np.testing.assert_array_equal(d.length, [50, 10, 3, 1])
+    assert m == meta
+
+
+@pytest.mark.parametrize("over, problem", [
+    (dict(obs_B_T_Do=np.zeros((3, 50, 7))), "do not match reacher"),
+    (dict(a_B_T_Da=np.zeros((3, 50, 5))), "do not match reacher"),
+    (dict(len_B=np.array([50, 60, 1])), "lengths must be"),
+    (dict(len_B=np.array([50, 0, 1])), "lengths must be"),
+    (dict(r_B_T=np.zeros((3, 49))), "inconsistent shapes"),
+    (dict(r_B_T=np.full((3, 50), np.nan)), "NaN or inf"),
+    (dict(obs_B_T_Do=np.full((3, 50, 11), np.inf)), "NaN or inf"),
+    (dict(len_B=None), "missing key(s) len_B"),
+    (dict(a_B_T_Da=np.zeros((3, 50))), "ranks"),
+])
+def test_bad_files_are_clear_errors(tmp_path, over, problem):
+    path = _write(tmp_path / "bad.npz", **over)
+    with pytest.raises(demos.DemoError) as e:
+        demos.load(path, "reacher")
+    assert str(path) in str(e.value) and problem in str(e.value)
+
+
+def test_unreadable_files(tmp_path):
+    good = _write(tmp_path / "good.npz")
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[:200])
+    text = tmp_path / "text.npz"
+    text.write_text("not an archive")
+    for path, problem in ((truncated, "not a readable .npz"), (text, "not a readable .npz"),
+                          (tmp_path / "absent.npz", "no such file")):
+        with pytest.raises(demos.DemoError, match=problem):
+            demos.load(path, "reacher")
+    assert zipfile.is_zipfile(good)
+
+
+def test_shipped_reacher_demos_match_env(reacher, reacher_demos):
+    d, meta = reacher_demos
+    assert d.obs.shape[1:] == (50, reacher.observation_size)
+    assert d.act.shape[1:] == (50, reacher.action_size)
+    assert meta["env"] == "reacher" and meta["obs_size"] == 11 and meta["act_size"] == 2
+    assert json.dumps(meta)

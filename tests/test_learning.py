@@ -1,0 +1,29 @@
+"""Small real learning runs on Reacher (CPU, a few minutes each)."""
+
+import numpy as np
+import pytest
+
+from rail_jax import train
+from rail_jax.config import Config
+
+pytestmark = pytest.mark.learning
+
+
+def _returns(cfg, expert=None):
+    seen = []
+    train.run(cfg, expert, progress_fn=lambda it, m: seen.append(m["train/return_mean"]))
+    return np.array(seen)
+
+
+def test_trpo_on_true_reward_improves(tmp_path):
+    cfg = Config(env="reacher", reward="env", num_envs=64, iterations=60, out=str(tmp_path))
+    r = _returns(cfg.resolved())
+    assert r[-5:].mean() > r[:5].mean() + 15, r
+
+
+def test_gail_closes_most_of_the_gap_to_the_expert(tmp_path, reacher_demos):
+    demos, meta = reacher_demos
+    cfg = Config(env="reacher", lambda_cvar=0.0, num_envs=64, iterations=200, out=str(tmp_path))
+    r = _returns(cfg.resolved(), demos)
+    random_policy, expert, final = r[:5].mean(), meta["expert_return_mean"], r[-10:].mean()
+    assert (final - random_policy) / (expert - random_policy) > 0.6, (random_policy, final, expert)
