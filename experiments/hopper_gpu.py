@@ -1,19 +1,22 @@
 """GPU check of the trainer on Hopper: raw simulation vs training throughput, same env and batch.
 
-    python experiments/hopper_gpu.py OUT_DIR [num_envs=2048] [expert_seconds=200] [iterations=20]
+    python experiments/hopper_gpu.py OUT_DIR [num_envs=2048] [expert_seconds=200] [iterations=20] \
+        [work=DIR]
 
 1. raw simulation: B envs, 1000 steps of uniform random actions in one jitted lax.scan (timed
    after a warm-up call on inputs of the same types);
 2. a quick Hopper expert: TRPO on the true reward for `expert_seconds`, and 25 demonstrations;
 3. `python -m rail_jax.train env=hopper num_envs=B iterations=N expert=...`, the real CLI;
    training throughput is taken over iterations 3..N (compilation excluded).
-Writes OUT_DIR/hopper-train-vs-sim.json.
+Run directories go to `work` (default OUT_DIR); OUT_DIR gets hopper-train-vs-sim.json, the
+demonstrations and both runs' metrics.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -49,14 +52,16 @@ def raw_sim_steps_per_s(env, num_envs: int, length: int) -> float:
     return num_envs * length / min(times)
 
 
-def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations: int = 20):
+def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations: int = 20,
+         work: str | None = None):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    work = Path(work) if work else out
     env, length = envs.make("hopper"), envs.task("hopper").episode_length
     sim = raw_sim_steps_per_s(env, num_envs, length)
     print(f"raw simulation: {sim:,.0f} steps/s at {num_envs} envs", flush=True)
 
-    t0, expert_dir = time.time(), out / "expert"
+    t0, expert_dir = time.time(), work / "expert"
     cfg = Config(env="hopper", reward="env", num_envs=num_envs, iterations=10_000,
                  out=str(expert_dir), checkpoint_every=5).resolved()
 
@@ -78,7 +83,7 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
                     f"out={demo_path}"], check=True)
     _, meta = demos.load(demo_path, "hopper")
 
-    run_dir = out / "gail"
+    run_dir = work / "gail"
     cmd = [sys.executable, "-m", "rail_jax.train", "env=hopper", f"num_envs={num_envs}",
            f"iterations={iterations}", f"expert={demo_path}", f"out={run_dir}"]
     subprocess.run(cmd, check=True)
@@ -111,10 +116,13 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
                  "episode's termination.",
     }
     (out / "hopper-train-vs-sim.json").write_text(json.dumps(result, indent=2))
+    if work != out:
+        shutil.copy(expert_dir / "metrics.jsonl", out / "expert-metrics.jsonl")
+        shutil.copy(run_dir / "metrics.jsonl", out / "gail-metrics.jsonl")
     print(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":
     kw = dict(a.split("=", 1) for a in sys.argv[2:])
     main(sys.argv[1], int(kw.get("num_envs", 2048)), float(kw.get("expert_seconds", 200)),
-         int(kw.get("iterations", 20)))
+         int(kw.get("iterations", 20)), kw.get("work"))

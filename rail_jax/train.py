@@ -88,9 +88,9 @@ def run(cfg: Config, expert: learner.Demos | None = None,
             t_last, steps_last = now, m["train/env_steps"]
             log.write(json.dumps({"iteration": it, **m}) + "\n")
             log.flush()
-            (progress_fn or (lambda i, mm: print_progress(i, cfg.iterations, mm)))(it, m)
             if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
                 checkpoint.save(mngr, it, state)
+            (progress_fn or (lambda i, mm: print_progress(i, cfg.iterations, mm)))(it, m)
     mngr.close()
     return out
 
