@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev,plots]'
 	touch $(STAMP)
 
-# The main job, sized for a 2-core CPU: GAIL+CVaR (RAIL) on Reacher from the shipped demonstrations.
+# The main job, sized for a 2-core CPU: GAIL (lambda_cvar=0) on Reacher from the shipped demonstrations;
+# RAIL at Table 1's lambda_cvar does not yet learn at this scale (see README).
 run: $(STAMP)
-	$(BIN)/python -m rail_jax.train env=reacher num_envs=64 iterations=200 out=runs/reacher-rail
+	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 iterations=200 out=runs/reacher-gail
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

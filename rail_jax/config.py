@@ -44,7 +44,8 @@ class Config:
     disc_lr: float = 0.01
     disc_steps: int = 1
     disc_ent_coef: float = 0.001
-    disc_cvar_grad: str = "exact"  # "exact": autodiff of the estimator; "paper": Appendix A.1
+    disc_cvar_grad: str = "exact"  # "exact": autodiff of the estimator; "paper": Appendix A.1;
+    # "none": the discriminator without the CVaR term (an ablation)
     value_lr: float = 0.001
     value_steps: int = 5
     checkpoint_every: int = 50
@@ -65,7 +66,7 @@ _CHOICES = {
     "env": tuple(envs.TASKS),
     "reward": ("gail", "env"),
     "policy_std": ("network", "param"),
-    "disc_cvar_grad": ("exact", "paper"),
+    "disc_cvar_grad": ("exact", "paper", "none"),
 }
 
 _RANGES = {  # key: (test, what the value must be)

@@ -92,7 +92,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool):
         logits = nets.disc.apply(state.norm, params, ep.obs, ep.env_action)
         e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
         loss, acc = gail.disc_loss(logits, ep.mask, e_logits, e_mask, cfg.disc_ent_coef)
-        if with_cvar:
+        if with_cvar and cfg.disc_cvar_grad != "none":
             h = cvar.disc_objective(gail.step_cost(logits), ep.mask, state.nu, state.hp.alpha,
                                     cfg.gamma, cfg.disc_cvar_grad)
             loss = loss - state.hp.lambda_cvar * h

@@ -72,3 +72,13 @@ def test_rollout_masks_after_termination(hopper):
     assert np.all(np.asarray(ep.reward)[~mask] == 0)
     np.testing.assert_allclose(ep.returns, np.where(mask, ep.reward, 0).sum(0), rtol=1e-6)
     assert np.all(np.abs(np.asarray(ep.env_action)) <= 1.0)
+
+
+def test_disc_cvar_none_leaves_the_discriminator_to_gail(reacher, reacher_demos):
+    d = reacher_demos[0]
+    cfg = dataclasses.replace(TINY, lambda_cvar=5.0, disc_cvar_grad="none")
+    s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(2))
+    a, _ = _step(cfg, reacher, d)(s0)
+    b, _ = _step(cfg, reacher, d, with_cvar=False)(s0)
+    np.testing.assert_array_equal(ravel(a.disc), ravel(b.disc))
+    assert not np.allclose(ravel(a.policy), ravel(b.policy))
