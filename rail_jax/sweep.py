@@ -1,0 +1,170 @@
+"""λ_CVaR × α × seed sweeps as one vmapped, jitted program.
+
+    python -m rail_jax.sweep env=hopper lambda_cvar=0,0.25,0.5,0.75 seeds=4 [alpha=0.9] [key=value ...]
+
+λ_CVaR, α and the seed are traced leaves of each member's TrainState, so `jax.vmap(train_step)`
+runs every member in one compiled program; shape-setting settings (num_envs, episode length,
+network sizes) are shared. Each member writes out/member-NN/metrics.jsonl; the sweep writes
+summary.json, summary.md and summary.png (final mean return and CVaR_0.9 of the true cost
+against λ_CVaR, mean ± std over seeds).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rail_jax import envs, learner
+from rail_jax.config import Config, ConfigError, help_text, parse_overrides, to_dict
+from rail_jax.train import load_demos
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    lambda_cvar: float
+    alpha: float
+    seed: int
+
+
+def members(lambdas, alphas, seeds) -> list[Member]:
+    return [Member(lam, a, s) for lam, a, s in itertools.product(lambdas, alphas, seeds)]
+
+
+def init_states(cfg: Config, env, ms: list[Member]):
+    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in ms])
+    lams = jnp.array([m.lambda_cvar for m in ms], jnp.float32)
+    alphas = jnp.array([m.alpha for m in ms], jnp.float32)
+    return jax.vmap(lambda k, lam, a: learner.init_state(cfg, env, k, lam, a))(keys, lams, alphas)
+
+
+def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
+    """Trains all members for cfg.iterations; returns (and writes) the summary."""
+    env = envs.make(cfg.env)
+    if cfg.reward == "gail" and expert is None:
+        expert = load_demos(cfg)
+    out = Path(cfg.out)
+    dirs = [out / f"member-{i:02d}" for i in range(len(ms))]
+    for d, m in zip(dirs, ms, strict=True):
+        d.mkdir(parents=True, exist_ok=True)
+        member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
+        (d / "config.json").write_text(json.dumps(to_dict(member_cfg), indent=2))
+    step = jax.jit(jax.vmap(learner.make_train_step(cfg, env, expert)))
+    states = init_states(cfg, env, ms)
+    logs = [open(d / "metrics.jsonl", "w") for d in dirs]
+    t0 = time.time()
+    for it in range(1, cfg.iterations + 1):
+        states, metrics = step(states)
+        metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
+        wall = time.time() - t0
+        for i, log in enumerate(logs):
+            row = {k: float(v[i]) for k, v in metrics.items()}
+            log.write(json.dumps({"iteration": it, **row, "train/wall_s": wall}) + "\n")
+        if progress:
+            steps = metrics["train/env_steps"].sum()
+            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "
+                  f"| return {metrics['train/return_mean'].mean():9.2f}", flush=True)
+    for log in logs:
+        log.close()
+    final = {k: np.asarray(v) for k, v in metrics.items()}
+    return write_summary(out, ms, final)
+
+
+def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
+    rows = []
+    for lam, alpha in dict.fromkeys((m.lambda_cvar, m.alpha) for m in ms):
+        idx = [i for i, m in enumerate(ms) if (m.lambda_cvar, m.alpha) == (lam, alpha)]
+        ret, cv = final["train/return_mean"][idx], final["train/true_cost_cvar"][idx]
+        rows.append(dict(lambda_cvar=lam, alpha=alpha, seeds=[ms[i].seed for i in idx],
+                         return_mean=float(ret.mean()), return_std=float(ret.std()),
+                         cvar_mean=float(cv.mean()), cvar_std=float(cv.std())))
+    summary = {"members": [dataclasses.asdict(m) for m in ms], "rows": rows}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    lines = ["| λ_CVaR | α | seeds | final mean return | final CVaR_α of true cost |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {len(r['seeds'])} | {r['return_mean']:.2f} ± "
+              f"{r['return_std']:.2f} | {r['cvar_mean']:.2f} ± {r['cvar_std']:.2f} |" for r in rows]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    _plot(out / "summary.png", rows)
+    return summary
+
+
+def _plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for alpha in dict.fromkeys(r["alpha"] for r in rows):
+        sel = [r for r in rows if r["alpha"] == alpha]
+        lam = [r["lambda_cvar"] for r in sel]
+        for ax, key in zip(axes, ("return", "cvar"), strict=True):
+            ax.errorbar(lam, [r[f"{key}_mean"] for r in sel], yerr=[r[f"{key}_std"] for r in sel],
+                        marker="o", capsize=3, label=f"α={alpha}")
+    axes[0].set(xlabel="λ_CVaR", ylabel="final mean true return")
+    axes[1].set(xlabel="λ_CVaR", ylabel="final CVaR_α of true cost")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _floats(key: str, text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"{key}: expected comma-separated floats, got {text!r}") from None
+
+
+def parse(argv: list[str]) -> tuple[Config, list[Member]]:
+    sweep = {"lambda_cvar": None, "alpha": None, "seeds": "1"}
+    rest = []
+    for a in argv:
+        k, sep, v = a.partition("=")
+        if sep and k in sweep:
+            sweep[k] = v
+        else:
+            rest.append(a)
+    cfg = parse_overrides(rest).resolved()
+    lambdas = _floats("lambda_cvar", sweep["lambda_cvar"]) if sweep["lambda_cvar"] else [cfg.lambda_cvar]
+    alphas = _floats("alpha", sweep["alpha"]) if sweep["alpha"] else [cfg.alpha]
+    if not sweep["seeds"].isdigit() or int(sweep["seeds"]) < 1:
+        raise ConfigError(f"seeds: must be an integer >= 1, got {sweep['seeds']!r}")
+    seeds = [cfg.seed + i for i in range(int(sweep["seeds"]))]
+    for lam in lambdas:  # the same range checks as a single run
+        parse_overrides([f"lambda_cvar={lam}"])
+    for a in alphas:
+        parse_overrides([f"alpha={a}"])
+    if cfg.out is None:
+        cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return cfg, members(lambdas, alphas, seeds)
+
+
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(help_text("rail_jax.sweep").replace("[key=value ...]", "lambda_cvar=L1,L2 alpha=A1,.. "
+                                                  "seeds=N [key=value ...]"))
+        return 0
+    try:
+        cfg, ms = parse(argv)
+        if cfg.resume is not None:
+            raise ConfigError("resume: sweeps do not resume yet")
+        expert = load_demos(cfg) if cfg.reward == "gail" else None
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    run(cfg, ms, expert)
+    print(f"results in {cfg.out}/ (member-NN/, summary.json, summary.md, summary.png)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

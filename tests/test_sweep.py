@@ -1,0 +1,47 @@
+import dataclasses
+import json
+
+import jax
+import numpy as np
+
+from rail_jax import learner, sweep
+from rail_jax.config import Config
+
+CFG = Config(env="reacher", num_envs=4, iterations=2, value_steps=1).resolved()
+
+
+def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
+    demos = reacher_demos[0]
+    ms = sweep.members([0.0, 0.5], [0.9], [0, 1])
+    cfg = dataclasses.replace(CFG, out=str(tmp_path))
+    summary = sweep.run(cfg, ms, demos, progress=False)
+    assert len(summary["rows"]) == 2 and (tmp_path / "summary.png").is_file()
+    step = jax.jit(learner.make_train_step(CFG, reacher, demos))
+    for i, m in enumerate(ms):
+        state = learner.init_state(CFG, reacher, jax.random.PRNGKey(m.seed), m.lambda_cvar, m.alpha)
+        for _ in range(2):
+            state, metrics = step(state)
+        rows = [json.loads(x) for x in (tmp_path / f"member-{i:02d}" / "metrics.jsonl").open()]
+        for key in ("train/return_mean", "train/kl", "train/nu", "train/true_cost_cvar"):
+            np.testing.assert_allclose(rows[-1][key], float(metrics[key]), rtol=1e-3, atol=1e-4,
+                                       err_msg=f"member {i} {key}")
+
+
+def test_sweep_compiles_once(reacher, reacher_demos):
+    ms = sweep.members([0.0, 0.25], [0.9, 0.8], [3])
+    step = jax.jit(jax.vmap(learner.make_train_step(CFG, reacher, reacher_demos[0])))
+    states = sweep.init_states(CFG, reacher, ms)
+    for _ in range(2):
+        states, metrics = step(states)
+    assert step._cache_size() == 1
+    assert metrics["train/nu"].shape == (4,)
+    np.testing.assert_allclose(states.hp.alpha, [0.9, 0.8, 0.9, 0.8])
+
+
+def test_sweep_cli_errors(capsys):
+    assert sweep.main(["lambda_cvar=0,x"]) == 2
+    assert capsys.readouterr().err.startswith("error: lambda_cvar: expected comma-separated floats")
+    assert sweep.main(["lambda_cvar=0,-1"]) == 2
+    assert "lambda_cvar: must be >= 0" in capsys.readouterr().err
+    assert sweep.main(["seeds=0"]) == 2
+    assert "seeds: must be an integer >= 1" in capsys.readouterr().err
