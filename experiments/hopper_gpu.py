@@ -14,8 +14,13 @@ demonstrations and both runs' metrics.
 
 from __future__ import annotations
 
-import json
 import os
+
+# The CLI steps run as child processes: without this the parent holds 75% of the GPU's memory
+# and they start out of memory (seen on an H100).
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import json
 import shutil
 import subprocess
 import sys

@@ -16,13 +16,18 @@ class Task:
     iterations: int
     expert_trajectories: int
     lambda_cvar: float
+    # MJX solver (iterations, line-search iterations); None keeps what brax's env sets.
+    solver: tuple[int, int] | None = None
 
 
 # Table 1 of the paper: training iterations, expert trajectories, lambda_CVaR.
+# Hopper's solver: measured on an H100 (2048 envs, random actions), the model's own 4/50 took
+# 13.95 ms a step, 1/4 (what brax sets for humanoid) 1.23 ms (experiments/results/
+# hopper-solver-sim.json). Walker2d and HalfCheetah are not measured yet and keep the model's.
 TASKS: dict[str, Task] = {
     "reacher": Task("reacher", 50, 200, 18, 0.25),
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5),
-    "hopper": Task("hopper", 1000, 500, 25, 0.5),
+    "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     "walker2d": Task("walker2d", 1000, 500, 25, 0.25),
     "humanoid": Task("humanoid", 1000, 1500, 240, 0.75),
 }
@@ -38,6 +43,13 @@ def make(name: str):
     """The Brax environment of a task, on the MJX backend, without wrappers.
 
     Episodes are cut at the task's length by the rollout itself, so no
-    EpisodeWrapper or AutoResetWrapper is applied.
+    EpisodeWrapper or AutoResetWrapper is applied. The expert and the imitator of a task
+    share its solver settings.
     """
-    return brax_envs.get_environment(task(name).brax_name, backend="mjx")
+    t = task(name)
+    env = brax_envs.get_environment(t.brax_name, backend="mjx")
+    if t.solver is not None:
+        # brax's own envs set their solver the same way, on `sys` (see brax/envs/humanoid.py).
+        env.sys = env.sys.tree_replace({"opt.iterations": t.solver[0],
+                                        "opt.ls_iterations": t.solver[1]})
+    return env
