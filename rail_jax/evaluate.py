@@ -1,0 +1,127 @@
+"""Tail-risk evaluation of trained policies (paper §5) with bootstrap confidence intervals.
+
+    python -m rail_jax.evaluate run=DIR [episodes=50] [mode=stochastic|mean] [expert=DIR]
+        [gail=DIR] [seed=0] [out=FILE]
+
+Rolls out `episodes` episodes of the run's policy (and of the expert, by default the shipped
+expert of the env, and of a GAIL run if given), scores them on the true return, and reports
+mean and std of the return, VaR_0.9 and CVaR_0.9 of the trajectory cost (−return), relative
+VaR/CVaR against the expert (eqs. 12–13) and, with gail=DIR, GR-VaR and GR-CVaR of the run over
+it (eqs. 14–15). Every figure has a 95% bootstrap interval (resampling each agent's episodes).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rail_jax import envs, learner, metrics
+from rail_jax.config import ConfigError
+from rail_jax.demos import SHIPPED, load_expert
+from rail_jax.rollout import rollout
+
+
+def episode_returns(cfg, env, state, n: int, key, deterministic: bool, chunk: int = 1024):
+    """True returns of n episodes, rolled out `chunk` at a time to bound memory."""
+    size = min(n, chunk)
+    act = learner.make_act_fn(learner.make_nets(cfg, env), state, deterministic)
+    length = envs.task(cfg.env).episode_length
+    run = jax.jit(lambda k: rollout(env, act, k, size, length).returns)
+    keys = jax.random.split(key, -(-n // size))
+    return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
+
+
+def replicates(returns: np.ndarray, alpha: float, n_boot: int, rng) -> dict:
+    """Point estimates (index 0) and n_boot bootstrap replicates of mean, VaR_α, CVaR_α."""
+    idx = np.concatenate([np.arange(len(returns))[None], rng.integers(0, len(returns),
+                                                                      (n_boot, len(returns)))])
+    sample = returns[idx]
+    var, cvar = metrics.var_cvar(-sample, alpha)
+    return {"mean_return": sample.mean(1), "std_return": sample.std(1), "var": var, "cvar": cvar}
+
+
+def _with_ci(x: np.ndarray) -> dict:
+    lo, hi = np.percentile(x[1:], [2.5, 97.5])
+    return {"value": float(x[0]), "ci95": [float(lo), float(hi)]}
+
+
+def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000, seed: int = 0):
+    """Metrics for each agent's returns; relative risk needs 'expert', GR needs 'gail' and 'run'."""
+    rng = np.random.default_rng(seed)
+    reps = {name: replicates(r, alpha, n_boot, rng) for name, r in agents.items()}
+    out = {name: {k: _with_ci(v) for k, v in rep.items()} for name, rep in reps.items()}
+    if "expert" in reps:
+        for name in (n for n in reps if n != "expert"):
+            for k in ("var", "cvar"):
+                rel = metrics.relative(reps[name][k], reps["expert"][k])
+                out[name][f"rel_{k}"] = _with_ci(rel)
+                reps[name][f"rel_{k}"] = rel
+        if "gail" in reps and "run" in reps:
+            out["gr_var"] = _with_ci(metrics.gain_in_reliability(reps["run"]["rel_var"],
+                                                                 reps["gail"]["rel_var"]))
+            out["gr_cvar"] = _with_ci(metrics.gain_in_reliability(reps["run"]["rel_cvar"],
+                                                                  reps["gail"]["rel_cvar"]))
+    return out
+
+
+def table(rep: dict) -> str:
+    keys = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
+    lines = ["agent    " + "".join(f"{k:>28}" for k in keys)]
+    for name, m in rep.items():
+        if isinstance(m, dict) and "mean_return" in m:
+            cells = [f"{m[k]['value']:.2f} [{m[k]['ci95'][0]:.2f}, {m[k]['ci95'][1]:.2f}]"
+                     if k in m else "" for k in keys]
+            lines.append(f"{name:<9}" + "".join(f"{c:>28}" for c in cells))
+    for k in ("gr_var", "gr_cvar"):
+        if k in rep:
+            lines.append(f"{k}: {rep[k]['value']:.2f} % [{rep[k]['ci95'][0]:.2f}, {rep[k]['ci95'][1]:.2f}]")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    args = dict(run=None, episodes="50", mode="stochastic", expert=None, gail=None, seed="0", out=None)
+    try:
+        for a in argv:
+            k, sep, v = a.partition("=")
+            if not sep or k not in args:
+                raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
+            args[k] = v
+        if args["run"] is None:
+            raise ConfigError("run: required (a run directory)")
+        if args["mode"] not in ("stochastic", "mean"):
+            raise ConfigError("mode: must be stochastic or mean")
+        if not args["episodes"].isdigit() or int(args["episodes"]) < 2:
+            raise ConfigError("episodes: must be an integer >= 2")
+        if not args["seed"].isdigit():
+            raise ConfigError("seed: must be a non-negative integer")
+        cfg, env, state = load_expert(args["run"])
+        dirs = {"run": args["run"], "expert": args["expert"] or str(SHIPPED / cfg.env),
+                "gail": args["gail"]}
+        loaded = {"run": (cfg, env, state)}
+        for name in ("expert", "gail"):
+            if dirs[name] is not None:
+                loaded[name] = load_expert(dirs[name])
+                if loaded[name][0].env != cfg.env:
+                    raise ConfigError(f"{name}: trained on {loaded[name][0].env}, not {cfg.env}")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    n, seed, mean_action = int(args["episodes"]), int(args["seed"]), args["mode"] == "mean"
+    returns = {name: episode_returns(c, e, s, n, jax.random.PRNGKey(seed), mean_action)
+               for name, (c, e, s) in loaded.items()}
+    rep = report(returns, alpha=cfg.alpha, seed=seed)
+    rep["config"] = {"env": cfg.env, "episodes": n, "mode": args["mode"], "alpha": cfg.alpha,
+                     "seed": seed, "dirs": {k: v for k, v in dirs.items() if v is not None}}
+    out = Path(args["out"] or Path(args["run"]) / f"evaluation-{args['mode']}-{n}.json")
+    out.write_text(json.dumps(rep, indent=2))
+    print(table(rep))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

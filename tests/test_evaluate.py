@@ -1,0 +1,59 @@
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from rail_jax import demos, evaluate, metrics
+
+EXPERT = str(demos.SHIPPED / "reacher")
+
+
+def test_report_point_estimates_and_intervals():
+    rng = np.random.default_rng(0)
+    agents = {"expert": rng.normal(-7, 2, 50), "gail": rng.normal(-15, 6, 50), "run": rng.normal(-12, 3, 50)}
+    rep = evaluate.report(agents, alpha=0.9, n_boot=500, seed=1)
+    for name, r in agents.items():
+        var, cvar = metrics.var_cvar(-r, 0.9)
+        assert rep[name]["mean_return"]["value"] == pytest.approx(r.mean())
+        assert rep[name]["var"]["value"] == pytest.approx(var)
+        assert rep[name]["cvar"]["value"] == pytest.approx(cvar)
+        for k in ("mean_return", "var", "cvar"):
+            lo, hi = rep[name][k]["ci95"]
+            assert lo <= rep[name][k]["value"] <= hi and lo < hi
+    ev, gv, rv = (metrics.var_cvar(-agents[n], 0.9)[0] for n in ("expert", "gail", "run"))
+    gr = metrics.gain_in_reliability(metrics.relative(rv, ev), metrics.relative(gv, ev))
+    assert rep["gr_var"]["value"] == pytest.approx(gr)
+    assert "rel_var" not in rep["expert"]
+
+
+def test_episode_returns_in_chunks_are_reproducible():
+    cfg, env, state = demos.load_expert(EXPERT)
+    key = jax.random.PRNGKey(3)
+    a = evaluate.episode_returns(cfg, env, state, 10, key, False, chunk=4)
+    b = evaluate.episode_returns(cfg, env, state, 10, key, False, chunk=4)
+    assert a.shape == (10,) and np.array_equal(a, b)
+    assert -20 < a.mean() < -3  # the shipped expert's return is about -7
+
+
+def test_cli_against_itself_gives_zero_relative_risk(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    args = [f"run={EXPERT}", "episodes=20", f"gail={EXPERT}", f"out={out}"]
+    assert evaluate.main(args) == 0
+    rep = json.loads(out.read_text())
+    assert rep["run"]["rel_var"]["value"] == 0 and rep["gr_cvar"]["value"] == 0
+    assert rep["config"]["episodes"] == 20
+    assert "gr_var" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, msg", [
+    ([], "run: required"),
+    ([f"run={EXPERT}", "mode=greedy"], "mode: must be"),
+    ([f"run={EXPERT}", "episodes=1"], "episodes: must be"),
+    (["run=/nonexistent"], "cannot read"),
+    ([f"run={EXPERT}", "epsiodes=5"], "epsiodes: unknown key"),
+])
+def test_cli_errors(capsys, args, msg):
+    assert evaluate.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and msg in err
