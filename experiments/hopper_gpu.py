@@ -31,30 +31,8 @@ import jax
 import numpy as np
 
 from rail_jax import checkpoint, demos, envs, train
+from rail_jax.bench import sim_steps_per_s
 from rail_jax.config import Config
-
-
-def raw_sim_steps_per_s(env, num_envs: int, length: int) -> float:
-    def run(key):
-        k0, k1 = jax.random.split(key)
-        state = jax.vmap(env.reset)(jax.random.split(k0, num_envs))
-
-        def body(s, k):
-            a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1, maxval=1)
-            s = jax.vmap(env.step)(s, a)
-            return s, s.reward
-
-        _, r = jax.lax.scan(body, state, jax.random.split(k1, length))
-        return r.sum()
-
-    run = jax.jit(run)
-    run(jax.random.PRNGKey(0)).block_until_ready()  # compile
-    times = []
-    for i in range(3):
-        t = time.perf_counter()
-        run(jax.random.PRNGKey(i + 1)).block_until_ready()
-        times.append(time.perf_counter() - t)
-    return num_envs * length / min(times)
 
 
 def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations: int = 20,
@@ -63,7 +41,7 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
     out.mkdir(parents=True, exist_ok=True)
     work = Path(work) if work else out
     env, length = envs.make("hopper"), envs.task("hopper").episode_length
-    sim = raw_sim_steps_per_s(env, num_envs, length)
+    sim = sim_steps_per_s(env, num_envs, length, repeats=3)
     print(f"raw simulation: {sim:,.0f} steps/s at {num_envs} envs", flush=True)
 
     t0, expert_dir = time.time(), work / "expert"

@@ -6,32 +6,11 @@ Uniform random actions, one jitted lax.scan over a vmapped env.step, timed after
 """
 
 import sys
-import time
 
-import jax
 from brax import envs as brax_envs
 
 from rail_jax import envs
-
-
-def steps_per_s(env, num_envs: int, steps: int) -> float:
-    def run(key):
-        k0, k1 = jax.random.split(key)
-        s = jax.vmap(env.reset)(jax.random.split(k0, num_envs))
-
-        def body(s, k):
-            a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1, maxval=1)
-            s = jax.vmap(env.step)(s, a)
-            return s, s.reward
-
-        return jax.lax.scan(body, s, jax.random.split(k1, steps))[1].sum()
-
-    run = jax.jit(run)
-    run(jax.random.PRNGKey(0)).block_until_ready()
-    t = time.perf_counter()
-    run(jax.random.PRNGKey(1)).block_until_ready()
-    return num_envs * steps / (time.perf_counter() - t)
-
+from rail_jax.bench import sim_steps_per_s
 
 if __name__ == "__main__":
     kw = dict(a.split("=", 1) for a in sys.argv[1:])
@@ -40,5 +19,5 @@ if __name__ == "__main__":
     fast = brax_envs.get_environment(envs.task(name).brax_name, backend="mjx")
     fast.sys = fast.sys.tree_replace({"opt.iterations": 1, "opt.ls_iterations": 4})
     for label, env in (("model", model_default), ("iter1_ls4", fast)):
-        sps = steps_per_s(env, b, t)
+        sps = sim_steps_per_s(env, b, t)
         print(f"{name} {label}: {sps:,.0f} steps/s, {b / sps * 1e3:.2f} ms/step", flush=True)

@@ -141,6 +141,22 @@ def parse_overrides(argv: list[str], base: Config = Config()) -> Config:
     return validate(dataclasses.replace(base, **updates))
 
 
+def parse_tool_args(argv: list[str], defaults: dict, required: str, modes=("stochastic", "mean")) -> dict:
+    """`key=value` args of the small CLIs (demos, evaluate) over string `defaults`; `required`
+    must be given and `mode`, where there is one, must be one of `modes`."""
+    args = dict(defaults)
+    for a in argv:
+        k, sep, v = a.partition("=")
+        if not sep or k not in args:
+            raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
+        args[k] = v
+    if args[required] is None:
+        raise ConfigError(f"{required}: required (a run directory)")
+    if "mode" in args and args["mode"] not in modes:
+        raise ConfigError(f"mode: must be one of {', '.join(modes)}")
+    return args
+
+
 def help_text(prog: str) -> str:
     lines = [f"usage: python -m {prog} [key=value ...]", "", "keys (default):"]
     for f in dataclasses.fields(Config):

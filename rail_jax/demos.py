@@ -19,7 +19,7 @@ import numpy as np
 
 import rail_jax
 from rail_jax import checkpoint, envs, learner
-from rail_jax.config import Config, ConfigError, from_dict
+from rail_jax.config import Config, ConfigError, from_dict, parse_tool_args
 from rail_jax.rollout import rollout
 
 KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
@@ -120,17 +120,9 @@ def load_expert(run_dir: str | Path):
 
 
 def main(argv: list[str]) -> int:
-    args = dict(env=None, expert=None, n=None, seed="0", mode="stochastic", out=None)
     try:
-        for a in argv:
-            k, sep, v = a.partition("=")
-            if not sep or k not in args:
-                raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
-            args[k] = v
-        if args["expert"] is None:
-            raise ConfigError("expert: required (a run directory trained with reward=env)")
-        if args["mode"] not in ("stochastic", "mean"):
-            raise ConfigError("mode: must be stochastic or mean")
+        args = parse_tool_args(argv, dict(env=None, expert=None, n=None, seed="0", mode="stochastic",
+                                          out=None), required="expert")
         cfg, env, state = load_expert(args["expert"])
         if args["env"] not in (None, cfg.env):
             raise ConfigError(f"env: the expert was trained on {cfg.env}, not {args['env']}")

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from rail_jax import envs, learner, metrics
-from rail_jax.config import ConfigError
+from rail_jax.config import ConfigError, parse_tool_args
 from rail_jax.demos import SHIPPED, load_expert
 from rail_jax.rollout import rollout
 
@@ -83,17 +83,9 @@ def table(rep: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    args = dict(run=None, episodes="50", mode="stochastic", expert=None, gail=None, seed="0", out=None)
     try:
-        for a in argv:
-            k, sep, v = a.partition("=")
-            if not sep or k not in args:
-                raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
-            args[k] = v
-        if args["run"] is None:
-            raise ConfigError("run: required (a run directory)")
-        if args["mode"] not in ("stochastic", "mean"):
-            raise ConfigError("mode: must be stochastic or mean")
+        args = parse_tool_args(argv, dict(run=None, episodes="50", mode="stochastic", expert=None,
+                                          gail=None, seed="0", out=None), required="run")
         if not args["episodes"].isdigit() or int(args["episodes"]) < 2:
             raise ConfigError("episodes: must be an integer >= 2")
         if not args["seed"].isdigit():
