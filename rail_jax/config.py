@@ -49,6 +49,7 @@ class Config:
     value_lr: float = 0.001
     value_steps: int = 5
     checkpoint_every: int = 50
+    rollout_stop_early: bool = True  # stop simulating once every episode has ended
 
     def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""

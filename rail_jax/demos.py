@@ -96,7 +96,7 @@ def sample(cfg: Config, env, state, n: int, key: jax.Array, deterministic: bool)
     nets = learner.make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
     act = learner.make_act_fn(nets, state, deterministic)
-    ep = jax.jit(lambda k: rollout(env, act, k, n, length))(key)
+    ep = jax.jit(lambda k: rollout(env, act, k, n, length, cfg.rollout_stop_early))(key)
     mask = np.asarray(ep.mask).T
     swap = lambda x: np.asarray(x).swapaxes(0, 1)  # noqa: E731  time-major -> batch-major
     obs = swap(ep.obs) * mask[..., None]

@@ -30,7 +30,7 @@ def episode_returns(cfg, env, state, n: int, key, deterministic: bool, chunk: in
     size = min(n, chunk)
     act = learner.make_act_fn(learner.make_nets(cfg, env), state, deterministic)
     length = envs.task(cfg.env).episode_length
-    run = jax.jit(lambda k: rollout(env, act, k, size, length).returns)
+    run = jax.jit(lambda k: rollout(env, act, k, size, length, cfg.rollout_stop_early).returns)
     keys = jax.random.split(key, -(-n // size))
     return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
 

@@ -184,7 +184,8 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
 
     def train_step(state: TrainState):
         key, k_roll = jax.random.split(state.key)
-        ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length)
+        ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length,
+                     cfg.rollout_stop_early)
         m = {}
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(

@@ -31,16 +31,21 @@ class Episodes(NamedTuple):
         return jnp.sum(self.mask, axis=0)
 
 
-def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int) -> Episodes:
+def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
+            stop_early: bool = False) -> Episodes:
     """Runs `num_envs` episodes of at most `length` steps.
 
     act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch.
     Envs keep stepping after they terminate (brax has no per-env stop), and those steps are
     masked out; their observations are zeroed so that nothing downstream sees a diverged state.
+    stop_early=True stops stepping once every episode has ended (a lax.while_loop writing into
+    preallocated buffers; the steps it skips are masked anyway), which early in training, when
+    episodes last tens of steps, saves most of the simulation. Both give the same valid steps.
     """
     reset_key, scan_key = jax.random.split(key)
     state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
     alive = jnp.ones((num_envs,), bool)
+    keys = jax.random.split(scan_key, length)
 
     def step(carry, k):
         state, alive = carry
@@ -53,6 +58,20 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int) -
                alive & done, alive)
         return (state, alive & ~done), out
 
-    (state, alive), out = jax.lax.scan(step, (state, alive), jax.random.split(scan_key, length))
+    if stop_early:
+        # The reset state differs from a stepped one in weak types; one step makes the carry's
+        # types those the loop body returns.
+        (state, alive), first = step((state, alive), keys[0])
+        bufs = jax.tree.map(lambda x: jnp.zeros((length,) + x.shape, x.dtype).at[0].set(x), first)
+
+        def body(c):
+            t, carry, bufs = c
+            carry, out = step(carry, keys[t])
+            return t + 1, carry, jax.tree.map(lambda b, x: b.at[t].set(x), bufs, out)
+
+        _, (state, alive), out = jax.lax.while_loop(
+            lambda c: (c[0] < length) & jnp.any(c[1][1]), body, (jnp.int32(1), (state, alive), bufs))
+    else:
+        (state, alive), out = jax.lax.scan(step, (state, alive), keys)
     final_obs = jnp.where(alive[:, None], state.obs, 0.0)
     return Episodes(*out, final_obs=final_obs)

@@ -82,3 +82,26 @@ def test_disc_cvar_none_leaves_the_discriminator_to_gail(reacher, reacher_demos)
     b, _ = _step(cfg, reacher, d, with_cvar=False)(s0)
     np.testing.assert_array_equal(ravel(a.disc), ravel(b.disc))
     assert not np.allclose(ravel(a.policy), ravel(b.policy))
+
+
+def test_stopping_early_gives_the_same_episodes(hopper):
+    def act(obs, key):
+        a = 3.0 * jax.random.normal(key, (obs.shape[0], hopper.action_size))
+        return a, a, jnp.zeros_like(a)
+
+    def run(stop_early):
+        return jax.jit(lambda k: rollout(hopper, act, k, 16, 1000, stop_early))(jax.random.PRNGKey(4))
+
+    full, short = run(False), run(True)
+    mask = np.asarray(full.mask)
+    assert mask.sum(0).max() < 1000, "every random episode should end, so the loop can stop"
+    # The two loops compile differently, so floats agree to rounding, not bit for bit.
+    for name in ("terminated", "mask"):
+        np.testing.assert_array_equal(getattr(short, name), getattr(full, name), err_msg=name)
+    for name in ("obs", "reward", "final_obs"):
+        np.testing.assert_allclose(getattr(short, name), getattr(full, name), rtol=1e-4, atol=1e-4,
+                                   err_msg=name)
+    for name in ("action", "env_action", "mean"):
+        np.testing.assert_allclose(np.asarray(getattr(short, name))[mask],
+                                   np.asarray(getattr(full, name))[mask], rtol=1e-4, atol=1e-4,
+                                   err_msg=name)
