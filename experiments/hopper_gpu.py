@@ -73,18 +73,19 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
     rows = [json.loads(x) for x in open(run_dir / "metrics.jsonl")]
     wall = np.array([r["train/wall_s"] for r in rows])
     valid = np.array([r["train/env_steps"] for r in rows])
-    steady = slice(2, None)  # iterations 3..N
+    steady = rows[2:]  # iterations 3..N: compilation excluded
     dt = wall[-1] - wall[1]
-    train_sim = num_envs * length * (len(rows) - 2) / dt
-    train_valid = (valid[-1] - valid[1]) / dt
+    train_sps = (valid[-1] - valid[1]) / dt
+    full_batch_s = num_envs * length / sim  # one iteration's worth of full-length simulation
     result = {
         "env": "hopper", "num_envs": num_envs, "episode_length": length,
         "sim_steps_per_s": sim,
-        "train_steps_per_s": train_sim,
-        "train_valid_steps_per_s": train_valid,
-        "train_over_sim": train_sim / sim,
+        "train_steps_per_s": train_sps,
+        "train_over_sim": train_sps / sim,
+        "mean_episode_length": float(np.mean([r["train/episode_length"] for r in steady])),
+        "full_batch_sim_seconds": full_batch_s,
         "seconds_per_iteration": float(np.mean(np.diff(wall)[1:])),
-        "iterations_timed": len(rows[steady]),
+        "iterations_timed": len(steady),
         "expert": {"iterations": expert_iters, "seconds": expert_seconds,
                    "demo_return_mean": meta["expert_return_mean"],
                    "demo_return_std": meta["expert_return_std"]},
@@ -94,9 +95,11 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
         "commit": os.environ.get("COMMIT", "unknown"),
         "date": time.strftime("%Y-%m-%d"),
         "command": " ".join(["python -m rail_jax.train"] + cmd[3:]),
-        "notes": "train_steps_per_s counts every simulated step (B x 1000 per iteration, as the "
-                 "raw simulation does); train_valid_steps_per_s counts only steps before each "
-                 "episode's termination.",
+        "notes": "train_steps_per_s counts the env steps trained on (those before each episode's "
+                 "end) per second of whole iterations; the rollout stops once all episodes have "
+                 "ended, so it simulates fewer than num_envs x 1000 steps. full_batch_sim_seconds "
+                 "is what simulating num_envs x 1000 raw steps takes, for comparison with "
+                 "seconds_per_iteration.",
     }
     (out / "hopper-train-vs-sim.json").write_text(json.dumps(result, indent=2))
     if work != out:

@@ -1,4 +1,4 @@
-"""B complete episodes at once: one lax.scan over a vmapped env.step (Algorithm 1, line 3)."""
+"""B complete episodes at once: one loop over a vmapped env.step (Algorithm 1, line 3)."""
 
 from __future__ import annotations
 
