@@ -7,6 +7,7 @@ GAE and value regression → TRPO on the standardized advantage minus the CVaR w
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -166,13 +167,20 @@ def _first_nu(cfg, nets, state, ep: Episodes):
     return metrics.var_cvar(costs, state.hp.alpha)[0]
 
 
-def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True):
-    """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
+class Phases(NamedTuple):
+    """One iteration split where its work changes nature, so the benchmark can time each part;
+    `make_train_step` composes them. Each takes and returns the state, updating its own fields."""
 
-    with_cvar=False leaves the CVaR terms out of the program altogether (plain GAIL); it exists
-    so tests can check that λ_CVaR = 0 reproduces it. reward="env" trains on the true reward
-    (no discriminator, no CVaR): that is how experts are trained.
-    """
+    rollout: Callable  # state -> (state, ep)
+    discriminator: Callable  # (state, ep) -> (state, step_cost, rewards, metrics)
+    value: Callable  # (state, ep, rewards) -> (state, adv, metrics)
+    policy: Callable  # (state, ep, step_cost, adv) -> (state, metrics)
+    finish: Callable  # (state, ep, step_cost) -> (state, metrics)
+
+
+def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True) -> Phases:
+    """The four parts of one iteration (rollout, discriminator, value, policy with ν) and the
+    bookkeeping after them; see `make_train_step`."""
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
@@ -182,25 +190,27 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
     expert = _flat_expert(demos) if imitate else None
     with_cvar = with_cvar and imitate
 
-    def train_step(state: TrainState):
+    def do_rollout(state: TrainState):
         key, k_roll = jax.random.split(state.key)
         ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length,
                      cfg.rollout_stop_early)
-        m = {}
+        state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
                 state.iteration == 0, lambda: _first_nu(cfg, nets, state, ep), lambda: state.nu))
-        if imitate:
-            disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
-                cfg, nets, state, ep, expert, with_cvar)
-            logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
-            step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
-            rewards = -step_cost
-        else:
-            disc, disc_opt = state.disc, state.disc_opt
-            step_cost, rewards = -ep.reward, ep.reward
-        traj_cost = cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)
+        return state, ep
 
+    def do_discriminator(state: TrainState, ep: Episodes):
+        if not imitate:
+            return state, -ep.reward, ep.reward, {}
+        m = {}
+        disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
+            cfg, nets, state, ep, expert, with_cvar)
+        logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
+        step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
+        return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
+
+    def do_value(state: TrainState, ep: Episodes, rewards):
         t = jnp.arange(length, dtype=jnp.float32)
         time_frac = jnp.broadcast_to((t / length)[:, None], ep.mask.shape)
         values = nets.value.apply(state.norm, state.value, ep.obs, time_frac)
@@ -208,12 +218,14 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
                                      jnp.ones((cfg.num_envs,), jnp.float32))
         adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
                                       cfg.gamma, cfg.gae_lambda)
-        value, value_opt, m["train/value_loss"] = _update_value(cfg, nets, state, ep,
-                                                                time_frac, targets)
+        value, value_opt, loss = _update_value(cfg, nets, state, ep, time_frac, targets)
+        state = state.replace(value=value, value_opt=value_opt)
+        return state, advantages.standardize(adv, ep.mask), {"train/value_loss": loss}
 
-        adv = advantages.standardize(adv, ep.mask)
-        nu = state.nu
+    def do_policy(state: TrainState, ep: Episodes, step_cost, adv):
+        m, nu = {}, state.nu
         if with_cvar:
+            traj_cost = cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)
             w = cvar.policy_weights(traj_cost, state.nu, state.hp.alpha, state.hp.lambda_cvar)
             adv = jnp.where(ep.mask, adv - w[None, :], 0.0)
             nu = cvar.nu_step(state.nu, traj_cost, state.hp.alpha, state.hp.lambda_cvar,
@@ -221,29 +233,44 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
             m["train/cvar_weight_mean"] = jnp.mean(w)
             m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha)
         policy, info, entropy = _update_policy(cfg, nets, state, ep, adv)
+        m.update({"train/kl": info.kl, "train/step_accepted": info.accepted.astype(jnp.float32),
+                  "train/surrogate_gain": info.improvement, "train/entropy": entropy})
+        return state.replace(policy=policy, nu=nu), m
 
+    def do_finish(state: TrainState, ep: Episodes, step_cost):
         norm = running_statistics.update(state.norm, ep.obs, weights=ep.mask.astype(jnp.float32))
-        true_cost = -ep.returns
-        var, cvar_true = metrics.var_cvar(true_cost, state.hp.alpha)
-        steps = ep.mask.sum().astype(jnp.float32)
-        m.update({
+        var, cvar_true = metrics.var_cvar(-ep.returns, state.hp.alpha)
+        steps = state.env_steps + ep.mask.sum().astype(jnp.float32)
+        m = {
             "train/return_mean": jnp.mean(ep.returns),
             "train/return_std": jnp.std(ep.returns),
             "train/episode_length": jnp.mean(ep.lengths.astype(jnp.float32)),
-            "train/gail_cost_mean": jnp.mean(traj_cost),
+            "train/gail_cost_mean": jnp.mean(cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)),
             "train/true_cost_var": var,
             "train/true_cost_cvar": cvar_true,
-            "train/nu": nu,
-            "train/kl": info.kl,
-            "train/step_accepted": info.accepted.astype(jnp.float32),
-            "train/surrogate_gain": info.improvement,
-            "train/entropy": entropy,
-            "train/env_steps": state.env_steps + steps,
-        })
-        new_state = state.replace(
-            policy=policy, value=value, disc=disc, value_opt=value_opt, disc_opt=disc_opt,
-            nu=nu, norm=norm, key=key, iteration=state.iteration + 1,
-            env_steps=state.env_steps + steps)
-        return new_state, m
+            "train/nu": state.nu,
+            "train/env_steps": steps,
+        }
+        return state.replace(norm=norm, iteration=state.iteration + 1, env_steps=steps), m
+
+    return Phases(do_rollout, do_discriminator, do_value, do_policy, do_finish)
+
+
+def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True):
+    """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
+
+    with_cvar=False leaves the CVaR terms out of the program altogether (plain GAIL); it exists
+    so tests can check that λ_CVaR = 0 reproduces it. reward="env" trains on the true reward
+    (no discriminator, no CVaR): that is how experts are trained.
+    """
+    p = make_phases(cfg, env, demos, with_cvar)
+
+    def train_step(state: TrainState):
+        state, ep = p.rollout(state)
+        state, step_cost, rewards, m_disc = p.discriminator(state, ep)
+        state, adv, m_value = p.value(state, ep, rewards)
+        state, m_policy = p.policy(state, ep, step_cost, adv)
+        state, m_finish = p.finish(state, ep, step_cost)
+        return state, {**m_disc, **m_value, **m_policy, **m_finish}
 
     return train_step
