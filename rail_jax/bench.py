@@ -1,10 +1,46 @@
-"""Throughput measurements (the benchmark CLI of the sweep/benchmark issue builds on these)."""
+"""Throughput benchmark: raw simulation, RAIL training, brax's PPO and a vmapped sweep, in one
+process, on the same env and batch.
+
+    python -m rail_jax.bench env=hopper num_envs=256,1024,4096 [iterations=3] [sweep_members=16]
+        [max_sweep_envs=16384] [ppo=true] [phases=true] [out=experiments/results/bench-hopper.json]
+
+Per batch size B it measures
+1. raw simulation: B envs, one episode length of uniform random actions in one jitted lax.scan
+   over a vmapped env.step (the ceiling: nothing but the physics);
+2. RAIL training (Table 1's λ_CVaR): env steps per second over whole iterations. Rollouts run
+   the full episode length (rollout_stop_early=false), so each iteration simulates B × T steps,
+   as one of a policy that no longer falls does;
+3. brax's PPO trainer with its published settings for the env (rail_jax.ppo), B envs;
+4. a K-member sweep (K = sweep_members, fewer where K × B would exceed max_sweep_envs), B envs
+   each, against one member (sweep_members=0 leaves it out);
+and the seconds of each phase of an iteration (each phase jitted alone), the train step's
+device memory (XLA's memory analysis of the compiled step) and the process's peak. Every timed
+call follows a warm-up call on inputs of the same types, so no compilation is timed.
+Measurements that run out of device memory are recorded as such. Each batch size's record is
+added to `out` as soon as it is measured (replacing one of the same batch size and card), so a
+run cut short keeps what it measured and one file can gather several commands.
+"""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import jax
+
+from rail_jax import demos, envs, learner, ppo, sweep
+from rail_jax.config import Config, ConfigError, parse_tool_args
+from rail_jax.train import load_demos
+
+
+def _timed(fn, *args):
+    t = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return out, time.perf_counter() - t
 
 
 def sim_steps_per_s(env, num_envs: int, steps: int, repeats: int = 1) -> float:
@@ -24,9 +60,177 @@ def sim_steps_per_s(env, num_envs: int, steps: int, repeats: int = 1) -> float:
 
     run = jax.jit(run)
     run(jax.random.PRNGKey(0)).block_until_ready()
-    best = float("inf")
-    for i in range(repeats):
-        t = time.perf_counter()
-        run(jax.random.PRNGKey(i + 1)).block_until_ready()
-        best = min(best, time.perf_counter() - t)
+    best = min(_timed(run, jax.random.PRNGKey(i + 1))[1] for i in range(repeats))
     return num_envs * steps / best
+
+
+def _memory_bytes(compiled) -> int | None:
+    m = compiled.memory_analysis()
+    if m is None:
+        return None
+    return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+               - m.alias_size_in_bytes)
+
+
+def _steps_per_s(step, state, iterations: int, steps_per_iteration: int):
+    """(env steps/s over `iterations` whole calls after one warm-up, the compiled step's memory).
+    A compiled step cannot recompile: fed a state of other types it raises instead."""
+    compiled = jax.jit(step).lower(state).compile()
+    (state, _), _ = _timed(compiled, state)
+    total = 0.0
+    for _ in range(iterations):
+        (state, _), dt = _timed(compiled, state)
+        total += dt
+    return steps_per_iteration * iterations / total, _memory_bytes(compiled)
+
+
+def phase_seconds(cfg: Config, env, expert, iterations: int) -> dict:
+    """Mean seconds of each phase of an iteration, each jitted alone (the fused step is a little
+    faster than their sum)."""
+    p = learner.make_phases(cfg, env, expert)
+    roll, disc, value, policy, finish = (jax.jit(f) for f in p)
+    state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed))
+    totals = dict(rollout=0.0, discriminator=0.0, value=0.0, policy=0.0, other=0.0)
+    for i in range(iterations + 1):  # the first pass compiles
+        (state, ep), t_roll = _timed(roll, state)
+        (state, step_cost, rewards, _), t_disc = _timed(disc, state, ep)
+        (state, adv, _), t_value = _timed(value, state, ep, rewards)
+        (state, _), t_policy = _timed(policy, state, ep, step_cost, adv)
+        (state, _), t_other = _timed(finish, state, ep, step_cost)
+        if i:
+            for k, t in zip(totals, (t_roll, t_disc, t_value, t_policy, t_other), strict=True):
+                totals[k] += t / iterations
+    return totals
+
+
+def ppo_steps_per_s(env_name: str, num_envs: int, train_steps: int = 1, **overrides) -> float:
+    """brax PPO's own training steps/s (its `training/sps`) of the second of two epochs of
+    `train_steps` training steps each: the first one compiles."""
+    s = ppo.settings(env_name, num_envs=num_envs, **overrides)
+    sps = []
+    ppo.train(env_name, num_timesteps=2 * train_steps * ppo.steps_per_iteration(s), num_evals=3,
+              run_evals=False, progress_fn=lambda step, m: sps.append(float(m["training/sps"])),
+              **{**overrides, "num_envs": num_envs})
+    return sps[-1]
+
+
+def stand_in_demos(cfg: Config, env) -> learner.Demos:
+    """Throughput does not depend on what the demonstrations show: where no expert is shipped,
+    Table 1's number of trajectories from the untrained policy stands in."""
+    state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed + 1))
+    obs, act, _, length = demos.sample(cfg, env, state, cfg.expert_trajectories,
+                                       jax.random.PRNGKey(cfg.seed + 2), deterministic=False)
+    return learner.Demos(obs, act, length)
+
+
+def _oom(e: Exception) -> bool:
+    return "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower()
+
+
+def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: int = 16,
+            max_sweep_envs: int = 16384, with_ppo: bool = True, with_phases: bool = True) -> dict:
+    """One record of the benchmark at batch size `num_envs` (see the module docstring);
+    sweep_members=0 leaves the sweep out."""
+    cfg = Config(env=env_name, num_envs=num_envs, rollout_stop_early=False).resolved()
+    env, length = envs.make(env_name), envs.task(env_name).episode_length
+    try:
+        expert = load_demos(cfg)
+    except ConfigError:
+        expert = stand_in_demos(cfg, env)
+    rec: dict = {"num_envs": num_envs, "episode_length": length, "lambda_cvar": cfg.lambda_cvar}
+    per_iteration = num_envs * length
+
+    def attempt(key, fn):
+        try:
+            rec[key] = fn()
+        except Exception as e:  # noqa: BLE001  only running out of memory is a result
+            if not _oom(e):
+                raise
+            rec[key] = None
+            rec.setdefault("out_of_memory", []).append(key)
+        print(f"  {key}: {rec[key]}", flush=True)
+
+    attempt("sim_steps_per_s", lambda: sim_steps_per_s(env, num_envs, length, repeats=3))
+    step = learner.make_train_step(cfg, env, expert)
+    state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed))
+    attempt("train", lambda: _steps_per_s(step, state, iterations, per_iteration))
+    rec["train_steps_per_s"], rec["peak_memory_bytes"] = rec.pop("train") or (None, None)
+    if with_phases:
+        attempt("phase_seconds", lambda: phase_seconds(cfg, env, expert, iterations))
+    if with_ppo:
+        attempt("ppo_steps_per_s", lambda: ppo_steps_per_s(env_name, num_envs))
+    if sweep_members:
+        k = max(1, min(sweep_members, max_sweep_envs // num_envs))
+        rec["sweep_members"] = k
+        ms = sweep.members([cfg.lambda_cvar], [cfg.alpha], list(range(k)))
+        attempt("sweep_steps_per_s", lambda: _steps_per_s(
+            jax.vmap(step), sweep.init_states(cfg, env, ms), iterations, k * per_iteration)[0])
+
+    def ratio(a, b):
+        return rec[a] / rec[b] if rec.get(a) and rec.get(b) else None
+
+    rec["train_over_sim"] = ratio("train_steps_per_s", "sim_steps_per_s")
+    rec["train_over_ppo"] = ratio("train_steps_per_s", "ppo_steps_per_s")
+    rec["sweep_speedup"] = ratio("sweep_steps_per_s", "train_steps_per_s")
+    stats = jax.devices()[0].memory_stats() or {}
+    rec["process_peak_bytes_in_use"] = stats.get("peak_bytes_in_use")
+    return rec
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return os.environ.get("COMMIT", "unknown")
+
+
+def main(argv: list[str]) -> int:
+    try:
+        a = parse_tool_args(argv, dict(env=None, num_envs="256,1024,4096", iterations="3",
+                                       sweep_members="16", max_sweep_envs="16384", ppo="true",
+                                       phases="true", out=None), required="env")
+        envs.task(a["env"])
+        sizes = [int(x) for x in a["num_envs"].split(",")]
+        iterations, members, cap = (int(a[k]) for k in ("iterations", "sweep_members",
+                                                         "max_sweep_envs"))
+        if min(sizes) < 1 or iterations < 1 or members < 0:
+            raise ValueError("num_envs and iterations must be at least 1, sweep_members at least 0")
+        flags = {k: _flag(k, a[k]) for k in ("ppo", "phases")}
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(a["out"] or f"experiments/results/bench-{a['env']}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"card": jax.devices()[0].device_kind, "jax": jax.__version__,
+            "commit": os.environ.get("COMMIT") or _commit(), "date": time.strftime("%Y-%m-%d"),
+            "command": "python -m rail_jax.bench " + " ".join(argv)}
+    for b in sizes:
+        print(f"num_envs={b}", flush=True)
+        rec = measure(a["env"], b, iterations, members, cap, flags["ppo"], flags["phases"])
+        _add_run(out, a["env"], {**rec, **meta})
+    print(out.read_text())
+    print(f"wrote {out}")
+    return 0
+
+
+def _flag(key: str, value: str) -> bool:
+    if value not in ("true", "false"):
+        raise ValueError(f"{key}: must be true or false")
+    return value == "true"
+
+
+def _add_run(path: Path, env_name: str, rec: dict) -> None:
+    """Adds a record to the env's results file, replacing one of the same batch size and card, so
+    a benchmark can span several commands."""
+    result = json.loads(path.read_text()) if path.is_file() else {"env": env_name, "runs": []}
+    if result.get("env") != env_name:
+        raise ValueError(f"out: {path} holds results for {result.get('env')}, not {env_name}")
+    runs = [r for r in result["runs"]
+            if (r["num_envs"], r.get("card")) != (rec["num_envs"], rec["card"])]
+    result["runs"] = sorted(runs + [rec], key=lambda r: (r.get("card", ""), r["num_envs"]))
+    path.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -152,7 +152,7 @@ def parse_tool_args(argv: list[str], defaults: dict, required: str, modes=("stoc
             raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
         args[k] = v
     if args[required] is None:
-        raise ConfigError(f"{required}: required (a run directory)")
+        raise ConfigError(f"{required}: required")
     if "mode" in args and args["mode"] not in modes:
         raise ConfigError(f"mode: must be one of {', '.join(modes)}")
     return args
