@@ -20,18 +20,21 @@ from rail_jax import envs
 # PPO settings of brax's training colab (reacher, halfcheetah, humanoid). The colab trains hopper
 # and walker2d with SAC; for those, the PPO settings of its earlier version as collected in
 # RobertTLange/gymnax-blines (episode length restored to 1000, timesteps not doubled).
+# action_repeat is 1 throughout (brax: reacher 4, hopper 2, walker2d 3): the demonstrations are
+# sampled, and the imitator acts, at every env step, so the expert must be trained that way, and
+# the benchmark compares trainers that query their policy equally often.
 PUBLISHED = {
-    "reacher": dict(num_timesteps=50_000_000, reward_scaling=5, action_repeat=4, unroll_length=50,
+    "reacher": dict(num_timesteps=50_000_000, reward_scaling=5, action_repeat=1, unroll_length=50,
                     num_minibatches=32, num_updates_per_batch=8, discounting=0.95,
                     learning_rate=3e-4, entropy_cost=1e-3, num_envs=2048, batch_size=256),
     "halfcheetah": dict(num_timesteps=50_000_000, reward_scaling=1, action_repeat=1,
                         unroll_length=20, num_minibatches=32, num_updates_per_batch=8,
                         discounting=0.95, learning_rate=3e-4, entropy_cost=1e-3, num_envs=2048,
                         batch_size=512),
-    "hopper": dict(num_timesteps=100_000_000, reward_scaling=5, action_repeat=2, unroll_length=20,
+    "hopper": dict(num_timesteps=100_000_000, reward_scaling=5, action_repeat=1, unroll_length=20,
                    num_minibatches=32, num_updates_per_batch=8, discounting=0.999,
                    learning_rate=6e-4, entropy_cost=1e-2, num_envs=2048, batch_size=256),
-    "walker2d": dict(num_timesteps=100_000_000, reward_scaling=10, action_repeat=3,
+    "walker2d": dict(num_timesteps=100_000_000, reward_scaling=10, action_repeat=1,
                      unroll_length=50, num_minibatches=32, num_updates_per_batch=8,
                      discounting=0.98, learning_rate=3e-4, entropy_cost=1e-2, num_envs=2048,
                      batch_size=256),
