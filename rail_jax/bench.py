@@ -32,7 +32,7 @@ from pathlib import Path
 
 import jax
 
-from rail_jax import demos, envs, learner, ppo, sweep
+from rail_jax import envs, learner, policies, ppo, sweep
 from rail_jax.config import Config, ConfigError, parse_tool_args
 from rail_jax.train import load_demos
 
@@ -118,8 +118,9 @@ def stand_in_demos(cfg: Config, env) -> learner.Demos:
     """Throughput does not depend on what the demonstrations show: where no expert is shipped,
     Table 1's number of trajectories from the untrained policy stands in."""
     state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed + 1))
-    obs, act, _, length = demos.sample(cfg, env, state, cfg.expert_trajectories,
-                                       jax.random.PRNGKey(cfg.seed + 2), deterministic=False)
+    obs, act, _, length = policies.sample(policies.of_state(cfg, env, state),
+                                          cfg.expert_trajectories, jax.random.PRNGKey(cfg.seed + 2),
+                                          deterministic=False)
     return learner.Demos(obs, act, length)
 
 

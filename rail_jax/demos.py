@@ -18,9 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import rail_jax
-from rail_jax import checkpoint, envs, learner
-from rail_jax.config import Config, ConfigError, from_dict, parse_tool_args
-from rail_jax.rollout import rollout
+from rail_jax import envs, learner, policies
+from rail_jax.config import ConfigError, parse_tool_args
 
 KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
 SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
@@ -91,53 +90,26 @@ def load(path: str | Path, env_name: str | None = None):
     return demos, meta
 
 
-def sample(cfg: Config, env, state, n: int, key: jax.Array, deterministic: bool):
-    """n full episodes of a trained policy: (obs, env actions, rewards, lengths) as NumPy, padded."""
-    nets = learner.make_nets(cfg, env)
-    length = envs.task(cfg.env).episode_length
-    act = learner.make_act_fn(nets, state, deterministic)
-    ep = jax.jit(lambda k: rollout(env, act, k, n, length, cfg.rollout_stop_early))(key)
-    mask = np.asarray(ep.mask).T
-    swap = lambda x: np.asarray(x).swapaxes(0, 1)  # noqa: E731  time-major -> batch-major
-    obs = swap(ep.obs) * mask[..., None]
-    act_ = swap(ep.env_action) * mask[..., None]
-    return obs, act_, swap(ep.reward) * mask, mask.sum(1)
-
-
-def load_expert(run_dir: str | Path):
-    """(config, env, state) of a run directory's last checkpoint."""
-    run_dir = Path(run_dir)
-    try:
-        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
-    except (OSError, ValueError, TypeError) as e:
-        raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
-    env = envs.make(cfg.env)
-    like = learner.init_state(cfg, env, jax.random.PRNGKey(0))
-    state = checkpoint.restore_latest(run_dir, like)
-    if state is None:
-        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
-    return cfg, env, state
-
-
 def main(argv: list[str]) -> int:
     try:
         args = parse_tool_args(argv, dict(env=None, expert=None, n=None, seed="0", mode="stochastic",
                                           out=None), required="expert")
-        cfg, env, state = load_expert(args["expert"])
-        if args["env"] not in (None, cfg.env):
-            raise ConfigError(f"env: the expert was trained on {cfg.env}, not {args['env']}")
-        n = int(args["n"]) if args["n"] else envs.task(cfg.env).expert_trajectories
+        agent = policies.load(args["expert"])
+        if args["env"] not in (None, agent.env_name):
+            raise ConfigError(f"env: the expert was trained on {agent.env_name}, not {args['env']}")
+        n = int(args["n"]) if args["n"] else envs.task(agent.env_name).expert_trajectories
         seed = int(args["seed"])
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    obs, act, rew, length = sample(cfg, env, state, n, jax.random.PRNGKey(seed), args["mode"] == "mean")
+    obs, act, rew, length = policies.sample(agent, n, jax.random.PRNGKey(seed), args["mode"] == "mean")
     returns = rew.sum(1)
-    meta = dict(env=cfg.env, obs_size=env.observation_size, act_size=env.action_size,
-                episode_length=envs.task(cfg.env).episode_length,
+    env = agent.env
+    meta = dict(env=agent.env_name, obs_size=env.observation_size, act_size=env.action_size,
+                episode_length=envs.task(agent.env_name).episode_length,
                 expert_return_mean=float(returns.mean()), expert_return_std=float(returns.std()),
                 seed=seed, mode=args["mode"], expert=str(args["expert"]), version=rail_jax.__version__)
-    out = Path(args["out"] or shipped_path(cfg.env))
+    out = Path(args["out"] or shipped_path(agent.env_name))
     save(out, obs, act, rew, length, meta)
     print(f"wrote {n} trajectories to {out}: return {returns.mean():.2f} ± {returns.std():.2f}")
     return 0

@@ -19,20 +19,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import envs, learner, metrics
+from rail_jax import metrics, policies
 from rail_jax.config import ConfigError, parse_tool_args
-from rail_jax.demos import SHIPPED, load_expert
-from rail_jax.rollout import rollout
-
-
-def episode_returns(cfg, env, state, n: int, key, deterministic: bool, chunk: int = 1024):
-    """True returns of n episodes, rolled out `chunk` at a time to bound memory."""
-    size = min(n, chunk)
-    act = learner.make_act_fn(learner.make_nets(cfg, env), state, deterministic)
-    length = envs.task(cfg.env).episode_length
-    run = jax.jit(lambda k: rollout(env, act, k, size, length, cfg.rollout_stop_early).returns)
-    keys = jax.random.split(key, -(-n // size))
-    return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
+from rail_jax.demos import SHIPPED
 
 
 def replicates(returns: np.ndarray, alpha: float, n_boot: int, rng) -> dict:
@@ -90,23 +79,25 @@ def main(argv: list[str]) -> int:
             raise ConfigError("episodes: must be an integer >= 2")
         if not args["seed"].isdigit():
             raise ConfigError("seed: must be a non-negative integer")
-        cfg, env, state = load_expert(args["run"])
-        dirs = {"run": args["run"], "expert": args["expert"] or str(SHIPPED / cfg.env),
+        run = policies.load(args["run"])
+        dirs = {"run": args["run"], "expert": args["expert"] or str(SHIPPED / run.env_name),
                 "gail": args["gail"]}
-        loaded = {"run": (cfg, env, state)}
+        loaded = {"run": run}
         for name in ("expert", "gail"):
             if dirs[name] is not None:
-                loaded[name] = load_expert(dirs[name])
-                if loaded[name][0].env != cfg.env:
-                    raise ConfigError(f"{name}: trained on {loaded[name][0].env}, not {cfg.env}")
+                loaded[name] = policies.load(dirs[name])
+                if loaded[name].env_name != run.env_name:
+                    raise ConfigError(f"{name}: trained on {loaded[name].env_name}, "
+                                      f"not {run.env_name}")
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     n, seed, mean_action = int(args["episodes"]), int(args["seed"]), args["mode"] == "mean"
-    returns = {name: episode_returns(c, e, s, n, jax.random.PRNGKey(seed), mean_action)
-               for name, (c, e, s) in loaded.items()}
-    rep = report(returns, alpha=cfg.alpha, seed=seed)
-    rep["config"] = {"env": cfg.env, "episodes": n, "mode": args["mode"], "alpha": cfg.alpha,
+    returns = {name: policies.returns(agent, n, jax.random.PRNGKey(seed), mean_action)
+               for name, agent in loaded.items()}
+    alpha = run.config.alpha if run.config else 0.9
+    rep = report(returns, alpha=alpha, seed=seed)
+    rep["config"] = {"env": run.env_name, "episodes": n, "mode": args["mode"], "alpha": alpha,
                      "seed": seed, "dirs": {k: v for k, v in dirs.items() if v is not None}}
     out = Path(args["out"] or Path(args["run"]) / f"evaluation-{args['mode']}-{n}.json")
     out.write_text(json.dumps(rep, indent=2))

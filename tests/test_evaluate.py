@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import demos, evaluate, metrics
+from rail_jax import demos, evaluate, metrics, policies
 
 EXPERT = str(demos.SHIPPED / "reacher")
 
@@ -28,10 +28,10 @@ def test_report_point_estimates_and_intervals():
 
 
 def test_episode_returns_in_chunks_are_reproducible():
-    cfg, env, state = demos.load_expert(EXPERT)
+    agent = policies.load(EXPERT)
     key = jax.random.PRNGKey(3)
-    a = evaluate.episode_returns(cfg, env, state, 10, key, False, chunk=4)
-    b = evaluate.episode_returns(cfg, env, state, 10, key, False, chunk=4)
+    a = policies.returns(agent, 10, key, False, chunk=4)
+    b = policies.returns(agent, 10, key, False, chunk=4)
     assert a.shape == (10,) and np.array_equal(a, b)
     assert -20 < a.mean() < -3  # the shipped expert's return is about -7
 

@@ -1,0 +1,109 @@
+"""Experts on the true reward: brax's PPO trainer with its published settings (rail_jax.ppo).
+
+    python -m rail_jax.expert env=NAME [seed=0] [out=runs/expert-NAME] [num_timesteps=N]
+        [num_envs=B] [num_evals=K] [max_seconds=S]
+
+Training evaluates K times; each evaluation writes a checkpoint in brax's format
+(out/checkpoints/STEP/, STEP counting every command's steps) and a line of out/metrics.jsonl.
+`max_seconds` ends a command at the first checkpoint past it. The same command again resumes
+from the last checkpoint's parameters (policy, value, normalizer; PPO's optimizer state starts
+afresh, as brax restores it) and trains what is left of num_timesteps, so a long training spans
+several commands. out/expert.json holds the settings and the steps and seconds done.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from rail_jax import envs, ppo
+from rail_jax.config import ConfigError, parse_tool_args
+
+
+class _Stop(Exception):
+    pass
+
+
+def _checkpoints(out: Path) -> list[Path]:
+    return sorted((out / "checkpoints").glob("[0-9]" * 12))
+
+
+def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | None = None,
+          num_evals: int = 20, **overrides) -> dict:
+    """Trains (or resumes) an expert in `out`; returns expert.json's contents."""
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "expert.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {
+        "trainer": "brax_ppo", "env": env_name, "seed": seed,
+        "settings": ppo.settings(env_name, **overrides), "env_steps": 0, "seconds": 0.0}
+    if meta["env"] != env_name:
+        raise ConfigError(f"out: {out} holds an expert for {meta['env']}, not {env_name}")
+    s = meta["settings"]
+    left = s["num_timesteps"] - meta["env_steps"]
+    if left <= 0:
+        return meta
+    env = envs.make(env_name)
+    config = ppo_checkpoint.network_config(observation_size=env.observation_size,
+                                           action_size=env.action_size,
+                                           normalize_observations=True,
+                                           network_factory=ppo_networks.make_ppo_networks)
+    done, t0, log = meta["env_steps"], time.time(), open(out / "metrics.jsonl", "a")
+    last = _checkpoints(out)
+
+    def save(step, make_policy, params):
+        if step:
+            ppo_checkpoint.save(out / "checkpoints", done + step, params, config)
+
+    def progress(step, metrics):
+        if not step:
+            return
+        meta["env_steps"], meta["seconds"] = done + step, meta["seconds"] + time.time() - t0
+        row = {"env_steps": done + step, "wall_s": meta["seconds"],
+               **{k: float(v) for k, v in metrics.items()}}
+        log.write(json.dumps(row) + "\n")
+        log.flush()
+        meta_path.write_text(json.dumps(meta, indent=2))
+        print(f"{done + step:>12,} steps | return {row.get('eval/episode_reward', float('nan')):9.2f}"
+              f" | {row.get('training/sps', 0):>9,.0f} steps/s", flush=True)
+        if max_seconds is not None and time.time() - t0 > max_seconds:
+            raise _Stop
+
+    try:
+        ppo.train(env_name, seed=seed + len(last), progress_fn=progress, policy_params_fn=save,
+                  num_evals=num_evals, **{**s, "num_timesteps": left},
+                  **({"restore_checkpoint_path": str(last[-1])} if last else {}))
+    except _Stop:
+        pass
+    finally:
+        log.close()
+    meta_path.write_text(json.dumps(meta, indent=2))
+    return meta
+
+
+def main(argv: list[str]) -> int:
+    try:
+        a = parse_tool_args(argv, dict(env=None, seed="0", out=None, num_timesteps=None,
+                                       num_envs=None, num_evals="20", max_seconds=None),
+                            required="env")
+        envs.task(a["env"])
+        overrides = {k: int(a[k]) for k in ("num_timesteps", "num_envs") if a[k] is not None}
+        ppo.settings(a["env"], **overrides)
+        max_seconds = float(a["max_seconds"]) if a["max_seconds"] else None
+        out = a["out"] or f"runs/expert-{a['env']}"
+        meta = train(a["env"], out, int(a["seed"]), max_seconds, int(a["num_evals"]), **overrides)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{out}: {meta['env_steps']:,} of {meta['settings']['num_timesteps']:,} steps in "
+          f"{meta['seconds']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

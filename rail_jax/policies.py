@@ -1,0 +1,93 @@
+"""Trained policies, whichever trainer made them, as act functions for our rollout.
+
+A run directory of `rail_jax.train` (config.json + orbax checkpoints) and an expert directory of
+`rail_jax.expert` (expert.json + brax PPO checkpoints) load alike; demonstrations and
+evaluation roll both out the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rail_jax import checkpoint, envs, learner
+from rail_jax.config import Config, ConfigError, from_dict
+from rail_jax.rollout import rollout
+
+
+class Agent(NamedTuple):
+    env_name: str
+    env: object
+    # act(deterministic) -> act_fn(obs [B, Do], key) -> (action, mean, log_std)
+    act: Callable
+    config: Config | None  # the run's config, for rail_jax.train runs
+
+
+def of_state(cfg: Config, env, state) -> Agent:
+    nets = learner.make_nets(cfg, env)
+    return Agent(cfg.env, env, lambda det: learner.make_act_fn(nets, state, det), cfg)
+
+
+def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+
+    last = sorted((run_dir / "checkpoints").glob("[0-9]" * 12))
+    if not last:
+        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+
+    def act(deterministic):
+        policy = ppo_checkpoint.load_policy(last[-1], deterministic=deterministic)
+
+        def act_fn(obs, key):
+            # Only the action is used outside TRPO; a tanh-Gaussian has no mean/log-std of ours.
+            a, _ = policy(obs, key)
+            return a, a, jnp.zeros_like(a)
+
+        return act_fn
+
+    return Agent(meta["env"], envs.make(meta["env"]), act, None)
+
+
+def load(run_dir: str | Path) -> Agent:
+    """The policy of a run or expert directory's last checkpoint."""
+    run_dir = Path(run_dir)
+    if (run_dir / "expert.json").is_file():
+        return _brax_ppo(run_dir, json.loads((run_dir / "expert.json").read_text()))
+    try:
+        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+    except (OSError, ValueError, TypeError) as e:
+        raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
+    env = envs.make(cfg.env)
+    state = checkpoint.restore_latest(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)))
+    if state is None:
+        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+    return of_state(cfg, env, state)
+
+
+def _rollout_fn(agent: Agent, n: int, deterministic: bool, select=lambda ep: ep):
+    length = envs.task(agent.env_name).episode_length
+    act = agent.act(deterministic)
+    return jax.jit(lambda k: select(rollout(agent.env, act, k, n, length, True)))
+
+
+def returns(agent: Agent, n: int, key: jax.Array, deterministic: bool, chunk: int = 1024):
+    """True returns of n episodes, rolled out `chunk` at a time to bound memory."""
+    size = min(n, chunk)
+    run = _rollout_fn(agent, size, deterministic, lambda ep: ep.returns)
+    keys = jax.random.split(key, -(-n // size))
+    return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
+
+
+def sample(agent: Agent, n: int, key: jax.Array, deterministic: bool):
+    """n full episodes as NumPy, batch-major and right-padded: (obs, env actions, rewards, lengths)."""
+    ep = _rollout_fn(agent, n, deterministic)(key)
+    mask = np.asarray(ep.mask).T
+    swap = lambda x: np.asarray(x).swapaxes(0, 1)  # noqa: E731  time-major -> batch-major
+    return (swap(ep.obs) * mask[..., None], swap(ep.env_action) * mask[..., None],
+            swap(ep.reward) * mask, mask.sum(1))
