@@ -35,14 +35,23 @@ def of_state(cfg: Config, env, state) -> Agent:
 
 
 def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
+    """brax's default PPO networks (what rail_jax.expert trains) with the last checkpoint's
+    parameters. brax's own load_policy cannot read back the config it writes (brax 0.14.2)."""
+    from brax.training.acme import running_statistics
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+    from brax.training.agents.ppo import networks as ppo_networks
 
     last = sorted((run_dir / "checkpoints").glob("[0-9]" * 12))
     if not last:
         raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+    env = envs.make(meta["env"])
+    net = ppo_networks.make_ppo_networks(env.observation_size, env.action_size,
+                                         preprocess_observations_fn=running_statistics.normalize)
+    params = ppo_checkpoint.load(last[-1])
+    make_policy = ppo_networks.make_inference_fn(net)
 
     def act(deterministic):
-        policy = ppo_checkpoint.load_policy(last[-1], deterministic=deterministic)
+        policy = make_policy(params, deterministic=deterministic)
 
         def act_fn(obs, key):
             # Only the action is used outside TRPO; a tanh-Gaussian has no mean/log-std of ours.
@@ -51,7 +60,7 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
 
         return act_fn
 
-    return Agent(meta["env"], envs.make(meta["env"]), act, None)
+    return Agent(meta["env"], env, act, None)
 
 
 def load(run_dir: str | Path) -> Agent:
