@@ -22,7 +22,7 @@ class Config:
     lambda_cvar: float | None = None  # None: Table 1 (reacher 0.25, hopper 0.5, ...)
     alpha: float = 0.9
     nu_lr: float = 0.01
-    nu_init: float | None = None  # None: VaR_alpha of the first batch's costs R (see README)
+    nu_init: float | None = 0.0  # None: VaR_alpha of the first batch's costs R (see README)
     nu_scale_by_lambda: bool = False  # True: the authors' code's ν step, scaled by λ_CVaR
     seed: int = 0
     num_envs: int = 64

@@ -156,12 +156,9 @@ def _update_policy(cfg, nets, state, ep: Episodes, adv):
 
 
 def _first_nu(cfg, nets, state, ep: Episodes):
-    """ν₀ = VaR_α of the first batch's trajectory costs R, the minimizer of H_α on that sample.
-
-    With ν₀ = 0 and lr 0.01, ν would need thousands of iterations to come down to costs of
-    order −100 (R ≤ 0 since c = log D ≤ 0): until then no trajectory has R ≥ ν and the CVaR
-    terms are identically zero.
-    """
+    """ν₀ = VaR_α of the first batch's trajectory costs R, the minimizer of H_α on that sample
+    (nu_init=None). Not the default: with lr 0.01, ν then trails a quantile that moves far faster
+    than it can, and RAIL stops learning (README, Status)."""
     logits = nets.disc.apply(state.norm, state.disc, ep.obs, ep.env_action)
     costs = cvar.discounted_cost(gail.step_cost(logits), ep.mask, cfg.gamma)
     return metrics.var_cvar(costs, state.hp.alpha)[0]

@@ -9,21 +9,32 @@ from rail_jax.config import Config
 pytestmark = pytest.mark.learning
 
 
-def _returns(cfg, expert=None):
+def _history(cfg, expert=None):
     seen = []
-    train.run(cfg, expert, progress_fn=lambda it, m: seen.append(m["train/return_mean"]))
-    return np.array(seen)
+    train.run(cfg, expert, progress_fn=lambda it, m: seen.append(dict(m)))
+    return {k: np.array([m[k] for m in seen]) for k in seen[0]}
 
 
 def test_trpo_on_true_reward_improves(tmp_path):
     cfg = Config(env="reacher", reward="env", num_envs=64, iterations=60, out=str(tmp_path))
-    r = _returns(cfg.resolved())
+    r = _history(cfg.resolved())["train/return_mean"]
     assert r[-5:].mean() > r[:5].mean() + 15, r
 
 
 def test_gail_closes_most_of_the_gap_to_the_expert(tmp_path, reacher_demos):
     demos, meta = reacher_demos
     cfg = Config(env="reacher", lambda_cvar=0.0, num_envs=64, iterations=200, out=str(tmp_path))
-    r = _returns(cfg.resolved(), demos)
+    r = _history(cfg.resolved(), demos)["train/return_mean"]
     random_policy, expert, final = r[:5].mean(), meta["expert_return_mean"], r[-10:].mean()
     assert (final - random_policy) / (expert - random_policy) > 0.6, (random_policy, final, expert)
+
+
+def test_rail_at_table1_lambda_learns_with_its_cvar_term_active(tmp_path, reacher_demos):
+    demos, meta = reacher_demos
+    cfg = Config(env="reacher", num_envs=64, iterations=200, out=str(tmp_path)).resolved()
+    assert cfg.lambda_cvar == 0.25
+    h = _history(cfg, demos)
+    r, w = h["train/return_mean"], h["train/cvar_weight_mean"]
+    random_policy, expert, final = r[:5].mean(), meta["expert_return_mean"], r[-10:].mean()
+    assert (final - random_policy) / (expert - random_policy) > 0.5, (random_policy, final, expert)
+    assert (w > 0).sum() >= 10, w  # not GAIL in disguise: the CVaR weights did act
