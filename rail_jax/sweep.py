@@ -4,9 +4,12 @@
 
 λ_CVaR, α and the seed are traced leaves of each member's TrainState, so `jax.vmap(train_step)`
 runs every member in one compiled program; shape-setting settings (num_envs, episode length,
-network sizes) are shared. Each member writes out/member-NN/metrics.jsonl; the sweep writes
-summary.json, summary.md and summary.png (final mean return and CVaR_0.9 of the true cost
-against λ_CVaR, mean ± std over seeds).
+network sizes) are shared. Each member's directory out/member-NN/ is a run directory like
+rail_jax.train's (config.json, metrics.jsonl, orbax checkpoints every checkpoint_every
+iterations and at the end), so rail_jax.evaluate takes it; `resume=DIR [iterations=N]` continues
+every member from its last checkpoint (out/sweep.json keeps the config and the members). The
+sweep writes summary.json, summary.md and summary.png (final mean return and CVaR_0.9 of the
+true cost against λ_CVaR, mean ± std over seeds).
 """
 
 from __future__ import annotations
@@ -22,8 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import envs, learner
-from rail_jax.config import Config, ConfigError, help_text, parse_overrides, to_dict
+from rail_jax import checkpoint, envs, learner
+from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, to_dict
 from rail_jax.train import load_demos
 
 
@@ -56,12 +59,21 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
         d.mkdir(parents=True, exist_ok=True)
         member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
         (d / "config.json").write_text(json.dumps(to_dict(member_cfg), indent=2))
+    (out / "sweep.json").write_text(json.dumps(
+        {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms]}, indent=2))
     step = jax.jit(jax.vmap(learner.make_train_step(cfg, env, expert)))
     states = init_states(cfg, env, ms)
-    logs = [open(d / "metrics.jsonl", "w") for d in dirs]
+    mngrs = [checkpoint.manager(d) for d in dirs]
+    if cfg.resume is not None:
+        states = _restore(states, dirs)
+    start = int(states.iteration[0])
+    logs = [open(d / "metrics.jsonl", "a" if start else "w") for d in dirs]
     t0 = time.time()
-    for it in range(1, cfg.iterations + 1):
+    for it in range(start + 1, cfg.iterations + 1):
         states, metrics = step(states)
+        if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
+            for i, mngr in enumerate(mngrs):
+                checkpoint.save(mngr, it, _member(states, i))
         metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
         wall = time.time() - t0
         for i, log in enumerate(logs):
@@ -73,8 +85,22 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
                   f"| return {metrics['train/return_mean'].mean():9.2f}", flush=True)
     for log in logs:
         log.close()
-    final = {k: np.asarray(v) for k, v in metrics.items()}
-    return write_summary(out, ms, final)
+    for mngr in mngrs:
+        mngr.close()
+    final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
+    return write_summary(out, ms, {k: np.array([f[k] for f in final]) for k in final[0]})
+
+
+def _member(states, i: int):
+    return jax.tree.map(lambda x: x[i], states)
+
+
+def _restore(states, dirs: list[Path]):
+    """Every member's last checkpoint, stacked; all members must have one."""
+    restored = [checkpoint.restore_latest(d, _member(states, i)) for i, d in enumerate(dirs)]
+    if any(r is None for r in restored):
+        raise ConfigError(f"resume: {dirs[restored.index(None)]} holds no checkpoint")
+    return jax.tree.map(lambda *x: jnp.stack(x), *restored)
 
 
 def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
@@ -124,6 +150,17 @@ def _floats(key: str, text: str) -> list[float]:
         raise ConfigError(f"{key}: expected comma-separated floats, got {text!r}") from None
 
 
+def _resumed(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
+    path = Path(run_dir) / "sweep.json"
+    try:
+        saved = json.loads(path.read_text())
+        base, ms = from_dict(saved["config"]), [Member(**m) for m in saved["members"]]
+    except (OSError, ValueError, TypeError, KeyError) as e:
+        raise ConfigError(f"resume: cannot read {path} ({e})") from None
+    cfg = dataclasses.replace(parse_overrides(argv, base), out=run_dir, resume=run_dir)
+    return cfg.resolved(), ms
+
+
 def parse(argv: list[str]) -> tuple[Config, list[Member]]:
     sweep = {"lambda_cvar": None, "alpha": None, "seeds": "1"}
     rest = []
@@ -133,7 +170,10 @@ def parse(argv: list[str]) -> tuple[Config, list[Member]]:
             sweep[k] = v
         else:
             rest.append(a)
-    cfg = parse_overrides(rest).resolved()
+    cfg = parse_overrides(rest)
+    if cfg.resume is not None:
+        return _resumed(cfg.resume, rest)
+    cfg = cfg.resolved()
     lambdas = _floats("lambda_cvar", sweep["lambda_cvar"]) if sweep["lambda_cvar"] else [cfg.lambda_cvar]
     alphas = _floats("alpha", sweep["alpha"]) if sweep["alpha"] else [cfg.alpha]
     if not sweep["seeds"].isdigit() or int(sweep["seeds"]) < 1:
@@ -155,8 +195,6 @@ def main(argv: list[str]) -> int:
         return 0
     try:
         cfg, ms = parse(argv)
-        if cfg.resume is not None:
-            raise ConfigError("resume: sweeps do not resume yet")
         expert = load_demos(cfg) if cfg.reward == "gail" else None
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -28,7 +28,8 @@ def test_train_step_compiles_once(reacher, reacher_demos):
 
 def test_lambda_zero_is_gail_exactly(reacher, reacher_demos):
     d = reacher_demos[0]
-    cfg = dataclasses.replace(TINY, lambda_cvar=0.0)
+    # ν₀ at the first batch's VaR, so the CVaR terms act from the first iteration when λ > 0.
+    cfg = dataclasses.replace(TINY, lambda_cvar=0.0, nu_init=None)
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(1))
     rail = _step(cfg, reacher, d)
     gail = _step(cfg, reacher, d, with_cvar=False)
@@ -76,7 +77,7 @@ def test_rollout_masks_after_termination(hopper):
 
 def test_disc_cvar_none_leaves_the_discriminator_to_gail(reacher, reacher_demos):
     d = reacher_demos[0]
-    cfg = dataclasses.replace(TINY, lambda_cvar=5.0, disc_cvar_grad="none")
+    cfg = dataclasses.replace(TINY, lambda_cvar=5.0, disc_cvar_grad="none", nu_init=None)
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(2))
     a, _ = _step(cfg, reacher, d)(s0)
     b, _ = _step(cfg, reacher, d, with_cvar=False)(s0)

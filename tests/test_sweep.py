@@ -45,3 +45,26 @@ def test_sweep_cli_errors(capsys):
     assert "lambda_cvar: must be >= 0" in capsys.readouterr().err
     assert sweep.main(["seeds=0"]) == 2
     assert "seeds: must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos):
+    from rail_jax import policies
+
+    demos = reacher_demos[0]
+    ms = sweep.members([0.0, 0.25], [0.9], [0])
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    base = dataclasses.replace(CFG, iterations=4, checkpoint_every=2)
+    sweep.run(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
+    sweep.run(dataclasses.replace(base, iterations=2, out=str(split)), ms, demos, progress=False)
+    cfg, ms2 = sweep.parse([f"resume={split}", "iterations=4"])
+    assert ms2 == ms and cfg.iterations == 4
+    sweep.run(cfg, ms2, demos, progress=False)
+    for i in range(2):
+        a, b = ([json.loads(x) for x in (d / f"member-{i:02d}" / "metrics.jsonl").open()]
+                for d in (whole, split))
+        assert [r["iteration"] for r in b] == [1, 2, 3, 4]
+        np.testing.assert_allclose(a[-1]["train/return_mean"], b[-1]["train/return_mean"], rtol=1e-4)
+        np.testing.assert_allclose(a[-1]["train/nu"], b[-1]["train/nu"], rtol=1e-4, atol=1e-6)
+    agent = policies.load(split / "member-01")
+    assert agent.config.lambda_cvar == 0.25
+    assert policies.returns(agent, 2, jax.random.PRNGKey(0), True).shape == (2,)

@@ -1,0 +1,173 @@
+"""Tables 2–3 and Figures 1 and 3 of the paper for one task: GAIL (λ_CVaR = 0) and RAIL
+(Table 1's λ_CVaR), several seeds each, trained as one vmapped sweep, then evaluated with the
+expert on the true return.
+
+    python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
+        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [key=value ...]
+
+Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
+from its checkpoints if `work` already holds one, so a long training spans several commands;
+each command trains up to `iterations` and then evaluates. Every agent is evaluated with
+`episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
+estimates from 50 trajectories are from the large-sample values); seeds are pooled.
+Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
+(Figure 3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rail_jax import envs, evaluate, policies, sweep
+from rail_jax.config import parse_overrides
+from rail_jax.demos import SHIPPED
+from rail_jax.train import load_demos
+
+OURS = ("seeds", "episodes", "many", "work", "out")
+
+
+def train(argv: list[str], env: str, seeds: int, work: Path):
+    if (work / "sweep.json").is_file():
+        cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
+    else:
+        lam = envs.task(env).lambda_cvar
+        cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
+    sweep.run(cfg, ms, load_demos(cfg))
+    return cfg, ms
+
+
+def returns(cfg, ms, work: Path, n: int, expert_dir: Path) -> dict:
+    """Pooled true returns of n episodes per seed: expert (n × seeds), gail, rail."""
+    key = jax.random.PRNGKey(12345)
+    out = {"expert": policies.returns(policies.load(expert_dir), n * len(ms) // 2, key, False)}
+    for name, lam in (("gail", 0.0), ("rail", cfg.lambda_cvar)):
+        idx = [i for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == (lam == 0.0)]
+        out[name] = np.concatenate([policies.returns(policies.load(work / f"member-{i:02d}"), n,
+                                                     jax.random.fold_in(key, i), False)
+                                    for i in idx])
+    return out
+
+
+def table(rets: dict, alpha: float) -> dict:
+    rep = evaluate.report({"expert": rets["expert"], "gail": rets["gail"], "run": rets["rail"]},
+                          alpha=alpha)
+    rep["rail"] = rep.pop("run")
+    keep = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
+    t = {name: {k: v for k, v in rep[name].items() if k in keep} for name in ("expert", "gail", "rail")}
+    return {**t, "gr_var": rep["gr_var"], "gr_cvar": rep["gr_cvar"]}
+
+
+def markdown(env: str, t: dict, t_many: dict, n: int, many: int) -> str:
+    def cell(x):
+        return f"{x['value']:.2f} [{x['ci95'][0]:.2f}, {x['ci95'][1]:.2f}]"
+
+    lines = [f"## {env}: Table 2 (cost = −return; 95% bootstrap intervals)", "",
+             "| episodes | agent | mean return | VaR_0.9 | CVaR_0.9 | rel. VaR % | rel. CVaR % |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for label, tab in ((n, t), (many, t_many)):
+        for name in ("expert", "gail", "rail"):
+            m = tab[name]
+            rel = [cell(m[k]) if k in m else "" for k in ("rel_var", "rel_cvar")]
+            lines.append(f"| {label} | {name} | {cell(m['mean_return'])} | {cell(m['var'])} | "
+                         f"{cell(m['cvar'])} | {rel[0]} | {rel[1]} |")
+    lines += ["", "Table 3 (gains in reliability of RAIL over GAIL, %)", "",
+              "| episodes | GR-VaR | GR-CVaR |", "| --- | --- | --- |"]
+    lines += [f"| {label} | {cell(tab['gr_var'])} | {cell(tab['gr_cvar'])} |"
+              for label, tab in ((n, t), (many, t_many))]
+    return "\n".join(lines) + "\n"
+
+
+def histogram(path: Path, rets: dict) -> None:
+    """Figure 1: trajectory-cost histograms, with an inset on the tail beyond mean + 2σ."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    costs = {k: -v for k, v in rets.items()}
+    every = np.concatenate(list(costs.values()))
+    bins = np.linspace(every.min(), every.max(), 60)
+    for name, c in costs.items():
+        ax.hist(c, bins=bins, alpha=0.45, label=name)
+    ax.set(xlabel="trajectory cost (−return)", ylabel="episodes")
+    ax.legend(loc="upper left")
+    cut = every.mean() + 2 * every.std()
+    inset = ax.inset_axes([0.55, 0.45, 0.42, 0.5])
+    tail = bins[bins >= cut]
+    for name, c in costs.items():
+        if len(tail) > 1:
+            inset.hist(c[c >= cut], bins=tail, alpha=0.6, label=name)
+    inset.set_title("tail beyond mean + 2σ", fontsize=8)
+    inset.tick_params(labelsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def training_curves(path: Path, work: Path, ms) -> None:
+    """Figure 3: mean true trajectory cost over iterations, raw and moving average of 21."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, is_gail in (("GAIL", True), ("RAIL", False)):
+        runs = [[-json.loads(x)["train/return_mean"] for x in open(work / f"member-{i:02d}" /
+                                                                     "metrics.jsonl")]
+                for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == is_gail]
+        c = np.mean(np.array([r[:min(map(len, runs))] for r in runs]), axis=0)
+        line, = ax.plot(np.arange(1, len(c) + 1), c, alpha=0.3, label=name)
+        if len(c) >= 21:
+            ma = np.convolve(c, np.ones(21) / 21, mode="valid")
+            ax.plot(np.arange(11, len(c) - 9), ma, color=line.get_color(), label=f"{name} (MA 21)")
+    ax.set(xlabel="iteration", ylabel="mean trajectory cost (−return), mean over seeds")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> int:
+    ours = {k: v for k, _, v in (a.partition("=") for a in argv) if k in OURS}
+    rest = [a for a in argv if a.partition("=")[0] not in OURS]
+    env = parse_overrides(rest).env
+    seeds, n, many = (int(ours.get(k, d)) for k, d in (("seeds", 3), ("episodes", 50),
+                                                        ("many", 10_000)))
+    work = Path(ours.get("work", f"runs/reproduce-{env}"))
+    out = Path(ours.get("out", f"experiments/results/{env}"))
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    cfg, ms = train(rest, env, seeds, work)
+    train_s = time.time() - t0
+    expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
+    rets, rets_many = (returns(cfg, ms, work, k, expert_dir) for k in (n, many))
+    t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
+    result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
+              f"episodes_{many}": t_many, "lambda_cvar": cfg.lambda_cvar,
+              "iterations": cfg.iterations, "num_envs": cfg.num_envs,
+              "expert_trajectories": cfg.expert_trajectories, "expert": str(expert_dir),
+              "train_seconds": train_s, "card": jax.devices()[0].device_kind,
+              "commit": os.environ.get("COMMIT", "unknown"), "date": time.strftime("%Y-%m-%d"),
+              "command": "python experiments/reproduce.py " + " ".join(argv),
+              "config": dataclasses.asdict(cfg)}
+    (out / "table.json").write_text(json.dumps(result, indent=2))
+    (out / "table.md").write_text(markdown(env, t, t_many, n, many))
+    histogram(out / "histogram.png", rets_many)
+    training_curves(out / "training.png", work, ms)
+    print((out / "table.md").read_text())
+    print(f"wrote {out}/ (table.json, table.md, histogram.png, training.png)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
