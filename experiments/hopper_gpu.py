@@ -27,10 +27,9 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from rail_jax import checkpoint, demos, envs, train
+from rail_jax import checkpoint, demos, envs, provenance, train
 from rail_jax.bench import sim_steps_per_s
 from rail_jax.config import Config
 
@@ -90,11 +89,7 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
                    "demo_return_mean": meta["expert_return_mean"],
                    "demo_return_std": meta["expert_return_std"]},
         "gail_return_first_last": [rows[0]["train/return_mean"], rows[-1]["train/return_mean"]],
-        "card": jax.devices()[0].device_kind,
-        "jax": jax.__version__,
-        "commit": os.environ.get("COMMIT", "unknown"),
-        "date": time.strftime("%Y-%m-%d"),
-        "command": " ".join(["python -m rail_jax.train"] + cmd[3:]),
+        **provenance.record(" ".join(["python -m rail_jax.train"] + cmd[3:])),
         "notes": "train_steps_per_s counts the env steps trained on (those before each episode's "
                  "end) per second of whole iterations; the rollout stops once all episodes have "
                  "ended, so it simulates fewer than num_envs x 1000 steps. full_batch_sim_seconds "

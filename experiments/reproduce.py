@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import envs, evaluate, policies, sweep
+from rail_jax import envs, evaluate, policies, provenance, sweep
 from rail_jax.config import parse_overrides
 from rail_jax.demos import SHIPPED
 from rail_jax.train import load_demos
@@ -156,9 +155,8 @@ def main(argv: list[str]) -> int:
               f"episodes_{many}": t_many, "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "num_envs": cfg.num_envs,
               "expert_trajectories": cfg.expert_trajectories, "expert": str(expert_dir),
-              "train_seconds": train_s, "card": jax.devices()[0].device_kind,
-              "commit": os.environ.get("COMMIT", "unknown"), "date": time.strftime("%Y-%m-%d"),
-              "command": "python experiments/reproduce.py " + " ".join(argv),
+              "train_seconds": train_s,
+              **provenance.record("python experiments/reproduce.py " + " ".join(argv)),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
     (out / "table.md").write_text(markdown(env, t, t_many, n, many))

@@ -24,15 +24,13 @@ run cut short keeps what it measured and one file can gather several commands.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import jax
 
-from rail_jax import envs, learner, policies, ppo, sweep
+from rail_jax import envs, learner, policies, ppo, provenance, sweep
 from rail_jax.config import Config, ConfigError, parse_tool_args
 from rail_jax.train import load_demos
 
@@ -178,14 +176,6 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
     return rec
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("COMMIT", "unknown")
-
-
 def main(argv: list[str]) -> int:
     try:
         a = parse_tool_args(argv, dict(env=None, num_envs="256,1024,4096", iterations="3",
@@ -203,9 +193,7 @@ def main(argv: list[str]) -> int:
         return 2
     out = Path(a["out"] or f"experiments/results/bench-{a['env']}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"card": jax.devices()[0].device_kind, "jax": jax.__version__,
-            "commit": os.environ.get("COMMIT") or _commit(), "date": time.strftime("%Y-%m-%d"),
-            "command": "python -m rail_jax.bench " + " ".join(argv)}
+    meta = provenance.record("python -m rail_jax.bench " + " ".join(argv))
     for b in sizes:
         print(f"num_envs={b}", flush=True)
         rec = measure(a["env"], b, iterations, members, cap, flags["ppo"], flags["phases"])

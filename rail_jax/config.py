@@ -142,7 +142,8 @@ def parse_overrides(argv: list[str], base: Config = Config()) -> Config:
     return validate(dataclasses.replace(base, **updates))
 
 
-def parse_tool_args(argv: list[str], defaults: dict, required: str, modes=("stochastic", "mean")) -> dict:
+def parse_tool_args(argv: list[str], defaults: dict, required: str | None = None,
+                    modes=("stochastic", "mean")) -> dict:
     """`key=value` args of the small CLIs (demos, evaluate) over string `defaults`; `required`
     must be given and `mode`, where there is one, must be one of `modes`."""
     args = dict(defaults)
@@ -151,7 +152,7 @@ def parse_tool_args(argv: list[str], defaults: dict, required: str, modes=("stoc
         if not sep or k not in args:
             raise ConfigError(f"{k}: unknown key; valid: {', '.join(args)}")
         args[k] = v
-    if args[required] is None:
+    if required is not None and args[required] is None:
         raise ConfigError(f"{required}: required")
     if "mode" in args and args["mode"] not in modes:
         raise ConfigError(f"mode: must be one of {', '.join(modes)}")

@@ -4,11 +4,19 @@
 
 Layout: obs_B_T_Do, a_B_T_Da, r_B_T, len_B (right-padded with zeros), plus `meta`, a JSON
 string (env, sizes, episode length, expert return mean and std, seed, mode, version).
+
+A shipped expert (experiments/experts/NAME/) holds its demonstrations as demos.npz, or, where
+they would be too large for the repository, a recipe demos.json ({"n", "seed", "mode"}) from
+which they are sampled on first use into a cache outside the repository ($RAIL_JAX_CACHE, else
+$XDG_CACHE_HOME/rail_jax, else ~/.cache/rail_jax), keyed by the recipe and the expert's
+checkpoint, so a new expert or recipe never reads a stale file.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sys
 import zipfile
 from pathlib import Path
@@ -29,8 +37,64 @@ class DemoError(ValueError):
     """A demonstration file that cannot be used; str() names the file and the problem."""
 
 
+def cache_dir() -> Path:
+    if os.environ.get("RAIL_JAX_CACHE"):
+        return Path(os.environ["RAIL_JAX_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rail_jax"
+
+
 def shipped_path(env_name: str) -> Path:
-    return SHIPPED / env_name / "demos.npz"
+    """The shipped demonstrations of `env_name`: the expert's demos.npz, or the cached file its
+    recipe regenerates (sampled now if not cached yet)."""
+    expert_dir = SHIPPED / env_name
+    if (expert_dir / "demos.npz").is_file() or not (expert_dir / "demos.json").is_file():
+        return expert_dir / "demos.npz"
+    return regenerate(expert_dir)
+
+
+def _fingerprint(expert_dir: Path, recipe: dict) -> str:
+    """Hash of the recipe and of every file of the expert's last checkpoint."""
+    h = hashlib.sha256(json.dumps(recipe, sort_keys=True).encode())
+    last = sorted(p for p in (expert_dir / "checkpoints").glob("*") if p.is_dir())[-1:]
+    for f in sorted(p for d in last for p in d.rglob("*") if p.is_file()):
+        h.update(str(f.relative_to(expert_dir)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def regenerate(expert_dir: str | Path) -> Path:
+    """The cached demonstrations of expert_dir's demos.json recipe, sampled if missing."""
+    expert_dir = Path(expert_dir)
+    try:
+        recipe = json.loads((expert_dir / "demos.json").read_text())
+        n, seed, mode = int(recipe["n"]), int(recipe["seed"]), recipe["mode"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise DemoError(f"{expert_dir / 'demos.json'}: not a recipe with n, seed and mode "
+                        f"({type(e).__name__}: {e})") from None
+    agent = policies.load(expert_dir)
+    path = cache_dir() / "demos" / f"{agent.env_name}-{_fingerprint(expert_dir, recipe)}.npz"
+    if not path.is_file():
+        print(f"sampling {n} demonstrations from {expert_dir} into {path} (once)", flush=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        write(agent, n, seed, mode, tmp, str(expert_dir))
+        tmp.replace(path)  # whole or absent, also when two processes race
+    return path
+
+
+def write(agent, n: int, seed: int, mode: str, out: str | Path, expert: str) -> np.ndarray:
+    """Samples n full-length episodes of `agent` with PRNGKey(seed) and saves them to `out` with
+    their metadata; returns the episodes' true returns."""
+    if mode not in ("stochastic", "mean"):
+        raise ConfigError(f"mode: must be stochastic or mean, not {mode!r}")
+    obs, act, rew, length = policies.sample(agent, n, jax.random.PRNGKey(seed), mode == "mean")
+    returns = rew.sum(1)
+    env = agent.env
+    meta = dict(env=agent.env_name, obs_size=env.observation_size, act_size=env.action_size,
+                episode_length=envs.task(agent.env_name).episode_length,
+                expert_return_mean=float(returns.mean()), expert_return_std=float(returns.std()),
+                seed=seed, mode=mode, expert=expert, version=rail_jax.__version__)
+    save(out, obs, act, rew, length, meta)
+    return returns
 
 
 def save(path: str | Path, obs, act, rew, length, meta: dict) -> None:
@@ -99,18 +163,11 @@ def main(argv: list[str]) -> int:
             raise ConfigError(f"env: the expert was trained on {agent.env_name}, not {args['env']}")
         n = int(args["n"]) if args["n"] else envs.task(agent.env_name).expert_trajectories
         seed = int(args["seed"])
+        out = Path(args["out"] or SHIPPED / agent.env_name / "demos.npz")
+        returns = write(agent, n, seed, args["mode"], out, str(args["expert"]))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    obs, act, rew, length = policies.sample(agent, n, jax.random.PRNGKey(seed), args["mode"] == "mean")
-    returns = rew.sum(1)
-    env = agent.env
-    meta = dict(env=agent.env_name, obs_size=env.observation_size, act_size=env.action_size,
-                episode_length=envs.task(agent.env_name).episode_length,
-                expert_return_mean=float(returns.mean()), expert_return_std=float(returns.std()),
-                seed=seed, mode=args["mode"], expert=str(args["expert"]), version=rail_jax.__version__)
-    out = Path(args["out"] or shipped_path(agent.env_name))
-    save(out, obs, act, rew, length, meta)
     print(f"wrote {n} trajectories to {out}: return {returns.mean():.2f} ± {returns.std():.2f}")
     return 0
 

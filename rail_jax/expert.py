@@ -8,7 +8,8 @@ Training evaluates K times; each evaluation writes a checkpoint in brax's format
 `max_seconds` ends a command at the first checkpoint past it. The same command again resumes
 from the last checkpoint's parameters (policy, value, normalizer; PPO's optimizer state starts
 afresh, as brax restores it) and trains what is left of num_timesteps, so a long training spans
-several commands. out/expert.json holds the settings and the steps and seconds done.
+several commands. out/expert.json holds the settings, the steps and seconds done, and one
+segment per command (its card, commit, date, command, and the steps it trained).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from rail_jax import envs, ppo
+from rail_jax import envs, ppo, provenance
 from rail_jax.config import ConfigError, parse_tool_args
 
 
@@ -31,7 +32,7 @@ def _checkpoints(out: Path) -> list[Path]:
 
 
 def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | None = None,
-          num_evals: int = 20, **overrides) -> dict:
+          num_evals: int = 20, command: str = "rail_jax.expert.train", **overrides) -> dict:
     """Trains (or resumes) an expert in `out`; returns expert.json's contents."""
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import networks as ppo_networks
@@ -54,7 +55,9 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
                                            normalize_observations=True,
                                            network_factory=ppo_networks.make_ppo_networks)
     done, t0, log = meta["env_steps"], time.time(), open(out / "metrics.jsonl", "a")
-    last = _checkpoints(out)
+    segment = {**provenance.record(command), "env_steps_from": done, "env_steps_to": done}
+    meta.setdefault("segments", []).append(segment)
+    last, seconds0 = _checkpoints(out), meta["seconds"]
 
     def save(step, make_policy, params):
         if step:
@@ -63,7 +66,8 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
     def progress(step, metrics):
         if not step:
             return
-        meta["env_steps"], meta["seconds"] = done + step, meta["seconds"] + time.time() - t0
+        meta["env_steps"] = segment["env_steps_to"] = done + step
+        meta["seconds"] = seconds0 + time.time() - t0
         row = {"env_steps": done + step, "wall_s": meta["seconds"],
                **{k: float(v) for k, v in metrics.items()}}
         log.write(json.dumps(row) + "\n")
@@ -96,7 +100,8 @@ def main(argv: list[str]) -> int:
         ppo.settings(a["env"], **overrides)
         max_seconds = float(a["max_seconds"]) if a["max_seconds"] else None
         out = a["out"] or f"runs/expert-{a['env']}"
-        meta = train(a["env"], out, int(a["seed"]), max_seconds, int(a["num_evals"]), **overrides)
+        meta = train(a["env"], out, int(a["seed"]), max_seconds, int(a["num_evals"]),
+                     "python -m rail_jax.expert " + " ".join(argv), **overrides)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

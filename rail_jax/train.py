@@ -41,10 +41,10 @@ def load_config(argv: list[str]) -> Config:
 
 def load_demos(cfg: Config):
     """The first cfg.expert_trajectories demonstrations of cfg.expert (or the shipped ones)."""
-    path = Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env)
-    if cfg.expert is None and not path.is_file():
-        raise ConfigError(f"expert: no demonstrations shipped for {cfg.env}; pass expert=PATH")
     try:
+        path = Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env)
+        if cfg.expert is None and not path.is_file():
+            raise ConfigError(f"expert: no demonstrations shipped for {cfg.env}; pass expert=PATH")
         d, _ = demos.load(path, cfg.env)
     except demos.DemoError as e:
         raise ConfigError(f"expert: {e}") from None

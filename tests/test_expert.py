@@ -29,6 +29,10 @@ def test_training_writes_checkpoints_and_resumes(ppo_expert, tmp_path):
     (out / "expert.json").write_text(json.dumps(meta))
     second = expert.train("reacher", out, num_evals=2)
     assert second["env_steps"] >= 2 * first["env_steps"]
+    seg = second["segments"]
+    assert [(x["env_steps_from"], x["env_steps_to"]) for x in seg] == [
+        (0, first["env_steps"]), (first["env_steps"], second["env_steps"])]
+    assert 0 < first["seconds"] < second["seconds"] and seg[1]["card"] and seg[1]["commit"]
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir())
     assert steps[0] == first["env_steps"] and steps[-1] == second["env_steps"]
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
@@ -57,3 +61,38 @@ def test_cli_errors(capsys):
     assert expert.main(["seed=1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all(line.startswith("error:") for line in err)
+
+
+def test_recipe_regenerates_demos_once_and_deterministically(ppo_expert, tmp_path, monkeypatch):
+    # Humanoid's shipped expert carries a recipe instead of its 240 trajectories.
+    out, _ = ppo_expert
+    shipped = tmp_path / "experts"
+    (shipped / "reacher").mkdir(parents=True)
+    for name in ("expert.json", "checkpoints"):
+        (shipped / "reacher" / name).symlink_to(out / name)
+    (shipped / "reacher" / "demos.json").write_text(json.dumps({"n": 3, "seed": 4,
+                                                                 "mode": "stochastic"}))
+    monkeypatch.setattr(demos, "SHIPPED", shipped)
+    files = []
+    for cache in ("a", "b"):
+        monkeypatch.setenv("RAIL_JAX_CACHE", str(tmp_path / cache))
+        files.append(demos.shipped_path("reacher"))
+    assert files[0] != files[1] and files[0].name == files[1].name
+    (a, meta), (b, _) = (demos.load(f, "reacher") for f in files)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert a.obs.shape == (3, 50, 11) and meta["seed"] == 4
+    # Cached: the second call samples nothing.
+    def sampled(*args):
+        raise RuntimeError("sampled again")
+
+    monkeypatch.setattr(demos, "write", sampled)
+    assert demos.shipped_path("reacher") == files[1]
+    # Another recipe is another file.
+    (shipped / "reacher" / "demos.json").write_text(json.dumps({"n": 3, "seed": 5,
+                                                                 "mode": "stochastic"}))
+    with pytest.raises(RuntimeError, match="sampled again"):
+        demos.shipped_path("reacher")
+    (shipped / "reacher" / "demos.json").write_text("{}")
+    with pytest.raises(demos.DemoError, match="not a recipe"):
+        demos.shipped_path("reacher")

@@ -1,0 +1,84 @@
+"""experiments/results/experts.json: each shipped expert's true return over 50 stochastic and 50
+mean-action rollouts (mean, std, and VaR_0.9 / CVaR_0.9 of the trajectory cost −return), how
+long it trained (env steps, wall seconds, card, commit, command) and the reference it must reach.
+
+    python experiments/experts_report.py [envs=reacher,hopper,...] [episodes=50] [seed=0]
+        [out=experiments/results/experts.json]
+
+An env's entry is replaced, the others kept, so experts trained in different sessions gather in
+one file.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rail_jax import envs, metrics, policies, provenance
+from rail_jax.config import parse_tool_args
+from rail_jax.demos import SHIPPED
+
+# What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)
+# with its published settings (rail_jax.ppo.PUBLISHED): the quality bar of an expert.
+REFERENCE = {
+    "reacher": {"return": -6.0, "source": "brax PPO on this project's Reacher, 2-core CPU "
+                                          "(developers' guide); rail_jax.expert trains that run"},
+}
+
+
+def rollout_stats(returns: np.ndarray, alpha: float = 0.9) -> dict:
+    var, cvar = metrics.var_cvar(-returns, alpha)
+    return {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
+            "var_cost": float(var), "cvar_cost": float(cvar), "episodes": len(returns)}
+
+
+def training(expert_dir: Path) -> dict:
+    """Env steps, wall seconds and provenance of the expert's training."""
+    if (expert_dir / "expert.json").is_file():  # rail_jax.expert (brax PPO)
+        m = json.loads((expert_dir / "expert.json").read_text())
+        return {"trainer": m["trainer"], "env_steps": m["env_steps"], "seconds": m["seconds"],
+                "settings": m["settings"], "segments": m.get("segments", [])}
+    last = json.loads((expert_dir / "metrics.jsonl").read_text().splitlines()[-1])
+    origin = json.loads((expert_dir / "origin.json").read_text())
+    return {"trainer": "rail_jax.train reward=env (TRPO)", "env_steps": last["train/env_steps"],
+            "seconds": last["train/wall_s"], "segments": [origin]}
+
+
+def entry(env_name: str, episodes: int, seed: int) -> dict:
+    expert_dir = SHIPPED / env_name
+    agent = policies.load(expert_dir)
+    key = jax.random.PRNGKey(seed)
+    stats = {mode: rollout_stats(policies.returns(agent, episodes, key, mode == "mean"))
+             for mode in ("stochastic", "mean")}
+    ref = REFERENCE.get(env_name)
+    return {**stats, "training": training(expert_dir), "reference": ref,
+            "meets_reference": None if ref is None else
+            max(stats["stochastic"]["mean_return"], stats["mean"]["mean_return"]) >= ref["return"],
+            "evaluated": provenance.record("python experiments/experts_report.py")}
+
+
+def main(argv: list[str]) -> int:
+    a = parse_tool_args(argv, dict(envs=None, episodes="50", seed="0",
+                                   out="experiments/results/experts.json"))
+    names = a["envs"].split(",") if a["envs"] else [
+        n for n in envs.TASKS if (SHIPPED / n).is_dir()]
+    out = Path(a["out"])
+    result = json.loads(out.read_text()) if out.is_file() else {}
+    for name in names:
+        result[name] = entry(name, int(a["episodes"]), int(a["seed"]))
+        s, m = result[name]["stochastic"], result[name]["mean"]
+        print(f"{name}: stochastic {s['mean_return']:.2f} ± {s['std_return']:.2f}, "
+              f"mean action {m['mean_return']:.2f} ± {m['std_return']:.2f}, "
+              f"reference {result[name]['reference']}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(dict(sorted(result.items())), indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
