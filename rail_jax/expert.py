@@ -37,7 +37,7 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import networks as ppo_networks
 
-    out = Path(out)
+    out = Path(out).absolute()  # orbax refuses relative checkpoint paths
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "expert.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {

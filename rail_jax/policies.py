@@ -65,7 +65,7 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
 
 def load(run_dir: str | Path) -> Agent:
     """The policy of a run or expert directory's last checkpoint."""
-    run_dir = Path(run_dir)
+    run_dir = Path(run_dir).absolute()  # orbax refuses relative checkpoint paths
     if (run_dir / "expert.json").is_file():
         return _brax_ppo(run_dir, json.loads((run_dir / "expert.json").read_text()))
     try:

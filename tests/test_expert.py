@@ -2,6 +2,7 @@
 demonstrations sampled from them, deterministic for a fixed seed."""
 
 import json
+import os
 
 import jax
 import numpy as np
@@ -14,9 +15,13 @@ TINY = dict(num_envs=4, batch_size=8, num_minibatches=2, unroll_length=5, num_ti
 
 @pytest.fixture(scope="module")
 def ppo_expert(tmp_path_factory):
-    out = tmp_path_factory.mktemp("expert")
-    first = dict(expert.train("reacher", out, num_evals=2, **TINY))
-    return out, first
+    root, cwd = tmp_path_factory.mktemp("expert"), os.getcwd()
+    os.chdir(root)  # a relative out, as users type it
+    try:
+        first = dict(expert.train("reacher", "run", num_evals=2, **TINY))
+    finally:
+        os.chdir(cwd)
+    return root / "run", first
 
 
 def test_training_writes_checkpoints_and_resumes(ppo_expert, tmp_path):
