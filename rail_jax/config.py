@@ -50,6 +50,8 @@ class Config:
     value_steps: int = 5
     checkpoint_every: int = 50
     rollout_stop_early: bool = True  # stop simulating once every episode has ended
+    chunk_samples: int = 1 << 20  # value and policy passes run over slices of at most this many
+    # samples (whole time steps), bounding their memory; results are the same up to float sums
 
     def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""
@@ -84,7 +86,7 @@ _RANGES = {  # key: (test, what the value must be)
     "value_lr": (lambda v: v > 0.0, "> 0"),
 }
 _POSITIVE_INTS = ("num_envs", "iterations", "expert_trajectories", "cg_iters",
-                  "line_search_steps", "hidden", "disc_steps", "checkpoint_every")
+                  "line_search_steps", "hidden", "disc_steps", "checkpoint_every", "chunk_samples")
 _NON_NEGATIVE_INTS = ("seed", "value_steps")
 
 

@@ -58,13 +58,19 @@ def disc_objective(step_costs, mask, nu, alpha, gamma: float, mode: str) -> jax.
     read as the trajectory's mean per-step gradient; its value is not H_α. (The authors'
     released code is not reproduced here; see the README.)
     """
-    costs = discounted_cost(step_costs, mask, gamma)
+    length = jnp.sum(mask, axis=0).astype(step_costs.dtype)
+    return disc_objective_from_sums(discounted_cost(step_costs, mask, gamma),
+                                    jnp.sum(jnp.where(mask, step_costs, 0.0), axis=0), length,
+                                    nu, alpha, gamma, mode)
+
+
+def disc_objective_from_sums(costs, cost_sums, length, nu, alpha, gamma: float, mode: str):
+    """`disc_objective` from each trajectory's R (eq. 6), undiscounted cost sum and length, [B]
+    each, which can be summed over slices of time steps."""
     if mode == "exact":
         return h_alpha(costs, nu, alpha)
     if mode != "paper":
         raise ValueError(f"disc_cvar_grad must be 'exact' or 'paper', got {mode!r}")
-    length = jnp.sum(mask, axis=0).astype(step_costs.dtype)
     horizon = (1.0 - gamma**length) / (1.0 - gamma)
     tail = jax.lax.stop_gradient((costs >= nu) * horizon)
-    mean_cost = jnp.sum(jnp.where(mask, step_costs, 0.0), axis=0) / jnp.maximum(length, 1.0)
-    return nu + jnp.mean(tail * mean_cost) / (1.0 - alpha)
+    return nu + jnp.mean(tail * cost_sums / jnp.maximum(length, 1.0)) / (1.0 - alpha)

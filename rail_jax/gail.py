@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -11,8 +13,14 @@ def step_cost(logits):
     return jax.nn.log_sigmoid(logits)
 
 
-def _masked_mean(x, mask):
-    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+class Sums(NamedTuple):
+    """One side's sums over its valid pairs: log-likelihood of its label, D's entropy, pairs D
+    labels right, and their number."""
+
+    log_lik: jax.Array
+    entropy: jax.Array
+    correct: jax.Array
+    count: jax.Array
 
 
 def bernoulli_entropy(logits):
@@ -20,18 +28,24 @@ def bernoulli_entropy(logits):
     return -(p * jax.nn.log_sigmoid(logits) + (1.0 - p) * jax.nn.log_sigmoid(-logits))
 
 
-def disc_loss(policy_logits, policy_mask, expert_logits, expert_mask, ent_coef: float):
+def side_sums(logits, mask, from_policy: bool) -> Sums:
+    """Sums of one side: policy pairs are labelled D_π = 1 (logit > 0), expert pairs 0."""
+    sign = 1.0 if from_policy else -1.0
+
+    def total(x):
+        return jnp.sum(jnp.where(mask, x, 0.0))
+
+    return Sums(total(jax.nn.log_sigmoid(sign * logits)), total(bernoulli_entropy(logits)),
+                total((sign * logits > 0).astype(logits.dtype)), jnp.sum(mask).astype(logits.dtype))
+
+
+def loss_from_sums(policy: Sums, expert: Sums, ent_coef: float):
     """Negative of eq. 3's inner objective, E_π[log D] + E_πE[log(1 − D)], minus an entropy
     bonus on D's predictions (openai/imitation's regularizer). Returns (loss, accuracy)."""
-    log_lik = _masked_mean(jax.nn.log_sigmoid(policy_logits), policy_mask) + _masked_mean(
-        jax.nn.log_sigmoid(-expert_logits), expert_mask
-    )
-    n = jnp.sum(policy_mask) + jnp.sum(expert_mask)
-    entropy = (
-        jnp.sum(jnp.where(policy_mask, bernoulli_entropy(policy_logits), 0.0))
-        + jnp.sum(jnp.where(expert_mask, bernoulli_entropy(expert_logits), 0.0))
-    ) / jnp.maximum(n, 1)
-    accuracy = 0.5 * (
-        _masked_mean(policy_logits > 0, policy_mask) + _masked_mean(expert_logits < 0, expert_mask)
-    )
+    def mean(a, b):
+        return a / jnp.maximum(b, 1)
+
+    log_lik = mean(policy.log_lik, policy.count) + mean(expert.log_lik, expert.count)
+    entropy = mean(policy.entropy + expert.entropy, policy.count + expert.count)
+    accuracy = 0.5 * (mean(policy.correct, policy.count) + mean(expert.correct, expert.count))
     return -log_lik - ent_coef * entropy, accuracy

@@ -16,7 +16,7 @@ import optax
 from brax.training.acme import running_statistics
 from jax.flatten_util import ravel_pytree
 
-from rail_jax import advantages, cvar, envs, gail, metrics, networks, trpo
+from rail_jax import advantages, chunks, cvar, envs, gail, metrics, networks, trpo
 from rail_jax.config import Config
 from rail_jax.rollout import Episodes, rollout
 from rail_jax.state import HParams, TrainState
@@ -84,18 +84,30 @@ def _flat_expert(demos: Demos):
     return demos.obs.reshape(n * t, -1), demos.act.reshape(n * t, -1), mask.reshape(-1)
 
 
-def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool):
-    """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5)."""
+def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chunks: int):
+    """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5).
+    The policy batch's terms are summed over `n_chunks` slices of time steps."""
     _, disc_tx = _optimizers(cfg)
     e_obs, e_act, e_mask = expert
+    discount = cfg.gamma ** jnp.arange(ep.mask.shape[0], dtype=jnp.float32)
 
     def loss_fn(params):
-        logits = nets.disc.apply(state.norm, params, ep.obs, ep.env_action)
+        def slice_sums(d):
+            obs, act, mask, disc_t = d
+            logits = nets.disc.apply(state.norm, params, obs, act)
+            c = jnp.where(mask, gail.step_cost(logits), 0.0)
+            return (gail.side_sums(logits, mask, True), jnp.sum(c * disc_t[:, None], axis=0),
+                    jnp.sum(c, axis=0))
+
+        policy, costs, cost_sums = chunks.chunked_sum(
+            slice_sums, (ep.obs, ep.env_action, ep.mask, discount), n_chunks)
         e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
-        loss, acc = gail.disc_loss(logits, ep.mask, e_logits, e_mask, cfg.disc_ent_coef)
+        loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
+                                        cfg.disc_ent_coef)
         if with_cvar and cfg.disc_cvar_grad != "none":
-            h = cvar.disc_objective(gail.step_cost(logits), ep.mask, state.nu, state.hp.alpha,
-                                    cfg.gamma, cfg.disc_cvar_grad)
+            h = cvar.disc_objective_from_sums(costs, cost_sums, ep.lengths.astype(jnp.float32),
+                                              state.nu, state.hp.alpha, cfg.gamma,
+                                              cfg.disc_cvar_grad)
             loss = loss - state.hp.lambda_cvar * h
         return loss, acc
 
@@ -110,12 +122,17 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool):
     return params, opt, loss[-1], acc[0]
 
 
-def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets):
+def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: int):
     value_tx, _ = _optimizers(cfg)
+    n = jnp.maximum(ep.mask.sum(), 1)
 
     def loss_fn(params):
-        v = nets.value.apply(state.norm, params, ep.obs, time_frac)
-        return jnp.sum(jnp.where(ep.mask, (v - targets) ** 2, 0.0)) / jnp.maximum(ep.mask.sum(), 1)
+        def squared_error(d):
+            obs, frac, target, mask = d
+            v = nets.value.apply(state.norm, params, obs, frac)
+            return jnp.sum(jnp.where(mask, (v - target) ** 2, 0.0))
+
+        return chunks.chunked_sum(squared_error, (ep.obs, time_frac, targets, ep.mask), n_chunks) / n
 
     def step(carry, _):
         params, opt = carry
@@ -128,31 +145,43 @@ def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets):
     return params, opt, (loss[-1] if cfg.value_steps else jnp.float32(0.0))
 
 
-def _update_policy(cfg, nets, state, ep: Episodes, adv):
-    """TRPO on the surrogate E[π_θ/π_old · adv] (+ entropy bonus) (Algorithm 1, line 6)."""
+def policy_objectives(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
+    """(surrogate, kl, entropy) of flat policy parameters θ over the valid steps of `ep`: TRPO's
+    E[π_θ/π_old · adv] (+ entropy bonus), mean KL(π_old || π_θ), and π_θ's mean entropy, each
+    summed over `n_chunks` slices of time steps; and the θ of `state`'s policy with its unravel."""
     theta0, unravel = ravel_pytree(state.policy)
     n = jnp.maximum(ep.mask.sum(), 1)
     old_logp = networks.gaussian_log_prob(ep.mean, ep.log_std, ep.action)
+    data = (ep.obs, ep.action, ep.mean, ep.log_std, old_logp, adv, ep.mask)
 
-    def masked_mean(x):
-        return jnp.sum(jnp.where(ep.mask, x, 0.0)) / n
+    def masked_mean(term):
+        def mean_of(theta):
+            def slice_sum(d):
+                mean, log_std = nets.policy.apply(state.norm, unravel(theta), d[0])
+                return jnp.sum(jnp.where(d[-1], term(mean, log_std, d), 0.0))
 
-    def dist(theta):
-        return nets.policy.apply(state.norm, unravel(theta), ep.obs)
+            return chunks.chunked_sum(slice_sum, data, n_chunks) / n
 
-    def surrogate(theta):
-        mean, log_std = dist(theta)
-        ratio = jnp.exp(networks.gaussian_log_prob(mean, log_std, ep.action) - old_logp)
-        return masked_mean(ratio * adv + cfg.policy_ent_coef * networks.gaussian_entropy(log_std))
+        return mean_of
 
-    def kl(theta):
-        mean, log_std = dist(theta)
-        return masked_mean(networks.gaussian_kl(ep.mean, ep.log_std, mean, log_std))
+    def surrogate_term(mean, log_std, d):
+        _, action, _, _, logp_old, a, _ = d
+        ratio = jnp.exp(networks.gaussian_log_prob(mean, log_std, action) - logp_old)
+        return ratio * a + cfg.policy_ent_coef * networks.gaussian_entropy(log_std)
 
+    return (masked_mean(surrogate_term),
+            masked_mean(lambda mean, log_std, d: networks.gaussian_kl(d[2], d[3], mean, log_std)),
+            masked_mean(lambda mean, log_std, d: networks.gaussian_entropy(log_std)),
+            theta0, unravel)
+
+
+def _update_policy(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
+    """TRPO on the surrogate (Algorithm 1, line 6)."""
+    surrogate, kl, entropy, theta0, unravel = policy_objectives(cfg, nets, state, ep, adv,
+                                                                n_chunks)
     theta, info = trpo.trpo_step(surrogate, kl, theta0, cfg.max_kl, cfg.cg_damping,
                                  cfg.cg_iters, cfg.line_search_steps)
-    entropy = masked_mean(networks.gaussian_entropy(dist(theta)[1]))
-    return unravel(theta), info, entropy
+    return unravel(theta), info, entropy(theta)
 
 
 def _first_nu(cfg, nets, state, ep: Episodes):
@@ -181,6 +210,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
+    n_chunks = chunks.count(length, cfg.num_envs, cfg.chunk_samples)
     imitate = cfg.reward == "gail"
     if imitate and demos is None:
         raise ValueError("reward='gail' needs expert demonstrations")
@@ -202,7 +232,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             return state, -ep.reward, ep.reward, {}
         m = {}
         disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
-            cfg, nets, state, ep, expert, with_cvar)
+            cfg, nets, state, ep, expert, with_cvar, n_chunks)
         logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
         step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
@@ -215,7 +245,8 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
                                      jnp.ones((cfg.num_envs,), jnp.float32))
         adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
                                       cfg.gamma, cfg.gae_lambda)
-        value, value_opt, loss = _update_value(cfg, nets, state, ep, time_frac, targets)
+        value, value_opt, loss = _update_value(cfg, nets, state, ep, time_frac, targets,
+                                               n_chunks)
         state = state.replace(value=value, value_opt=value_opt)
         return state, advantages.standardize(adv, ep.mask), {"train/value_loss": loss}
 
@@ -229,7 +260,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
                               cfg.nu_lr, cfg.nu_scale_by_lambda)
             m["train/cvar_weight_mean"] = jnp.mean(w)
             m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha)
-        policy, info, entropy = _update_policy(cfg, nets, state, ep, adv)
+        policy, info, entropy = _update_policy(cfg, nets, state, ep, adv, n_chunks)
         m.update({"train/kl": info.kl, "train/step_accepted": info.accepted.astype(jnp.float32),
                   "train/surrogate_gain": info.improvement, "train/entropy": entropy})
         return state.replace(policy=policy, nu=nu), m

@@ -1,0 +1,87 @@
+"""Slicing the value and policy passes over time steps changes memory, not results."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from rail_jax import chunks, learner, trpo
+from rail_jax.config import Config
+
+
+@pytest.mark.parametrize("length, envs, cap, want", [
+    (1000, 4096, 1 << 20, 4), (1000, 64, 1 << 20, 1), (50, 8, 80, 5), (50, 8, 7, 50),
+    (1000, 4096, 3 * 4096 * 100, 4),  # 300 steps would fit; 250 is the largest divisor that does
+])
+def test_count(length, envs, cap, want):
+    assert chunks.count(length, envs, cap) == want
+
+
+def test_chunked_sum_and_its_gradient_match_the_whole_sum():
+    x = jax.random.normal(jax.random.PRNGKey(0), (12, 3, 2))
+
+    def f(w, d):
+        return {"a": jax.numpy.sum(jax.numpy.tanh(d @ w)), "b": jax.numpy.sum(d, axis=(0, 2))}
+
+    w = jax.random.normal(jax.random.PRNGKey(1), (2, 4))
+    whole = f(w, x)
+    for c in (2, 3, 12):
+        part = chunks.chunked_sum(lambda d: f(w, d), x, c)
+        np.testing.assert_allclose(part["a"], whole["a"], rtol=1e-5)
+        np.testing.assert_allclose(part["b"], whole["b"], rtol=1e-5, atol=1e-5)
+        g = jax.grad(lambda w, c=c: chunks.chunked_sum(lambda d: f(w, d)["a"], x, c))(w)
+        np.testing.assert_allclose(g, jax.grad(lambda w: f(w, x)["a"])(w), rtol=1e-5, atol=1e-6)
+
+
+def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
+    # The value update and the policy's surrogate, its gradient, the KL and the Fisher-vector
+    # product agree to float rounding. (Whole TRPO steps differ by several percent: 10 float32
+    # CG iterations amplify 1e-7 differences in g and Fv, so steps are not compared.)
+    cfg = Config(env="reacher", num_envs=8, value_steps=2)
+    sliced = dataclasses.replace(cfg, chunk_samples=8 * 10)  # 5 slices of 10 steps
+    whole, part = (learner.make_phases(c, reacher, reacher_demos[0]) for c in (cfg, sliced))
+    s, ep = whole.rollout(learner.init_state(cfg, reacher, jax.random.PRNGKey(3)))
+    s, cost, rewards, _ = whole.discriminator(s, ep)
+    (va, adv, _), (vb, _, _) = whole.value(s, ep, rewards), part.value(s, ep, rewards)
+    for x, y in zip(jax.tree.leaves(va.value), jax.tree.leaves(vb.value), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    # The discriminator with its CVaR term active (ν₀ at the first batch's VaR: a tail exists).
+    for mode in ("exact", "paper"):
+        c = dataclasses.replace(cfg, nu_init=None, lambda_cvar=0.5, disc_cvar_grad=mode)
+        d1, d5 = (learner.make_phases(dataclasses.replace(c, chunk_samples=k), reacher,
+                                      reacher_demos[0]) for k in (1 << 20, 80))
+        s1, ep1 = d1.rollout(learner.init_state(c, reacher, jax.random.PRNGKey(3)))
+        # ν₀ is one of the R's; off the tie, rounding cannot move that R across ν.
+        s1 = s1.replace(nu=s1.nu - 0.01)
+        (da, ca, _, ma), (db, cb, _, mb) = d1.discriminator(s1, ep1), d5.discriminator(s1, ep1)
+        for x, y in zip(jax.tree.leaves(da.disc), jax.tree.leaves(db.disc), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(ma["train/disc_loss"], mb["train/disc_loss"], rtol=1e-5)
+        off = d1.discriminator(s1.replace(hp=s1.hp.replace(lambda_cvar=jax.numpy.float32(0))),
+                               ep1)[0]
+        assert not np.allclose(jax.tree.leaves(off.disc)[0], jax.tree.leaves(da.disc)[0])
+    nets = learner.make_nets(cfg, reacher)
+    a, b = (learner.policy_objectives(cfg, nets, va, ep, adv, k) for k in (1, 5))
+    theta = a[3] + 0.01 * jax.random.normal(jax.random.PRNGKey(4), a[3].shape)
+    v = jax.random.normal(jax.random.PRNGKey(5), theta.shape)
+    for f, g in zip(a[:3], b[:3], strict=True):
+        np.testing.assert_allclose(f(theta), g(theta), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(jax.grad(f)(theta), jax.grad(g)(theta), rtol=1e-4, atol=1e-7)
+    fa, fb = (trpo.fisher_vector_product(o[1], a[3], 0.1)(v) for o in (a, b))
+    np.testing.assert_allclose(fa, fb, rtol=1e-4, atol=1e-6)
+    assert float(jax.numpy.abs(fa - 0.1 * v).max()) > 1e-3  # the KL term is not negligible
+
+
+def test_slicing_bounds_the_policy_phase_memory(reacher, reacher_demos):
+    def temp_bytes(chunk_samples):
+        cfg = Config(env="reacher", num_envs=512, chunk_samples=chunk_samples)
+        p = learner.make_phases(cfg, reacher, reacher_demos[0])
+        st = jax.eval_shape(lambda: learner.init_state(cfg, reacher, jax.random.PRNGKey(0)))
+        st, ep = jax.eval_shape(p.rollout, st)
+        _, cost, rewards, _ = jax.eval_shape(p.discriminator, st, ep)
+        _, adv, _ = jax.eval_shape(p.value, st, ep, rewards)
+        return jax.jit(p.policy).lower(st, ep, cost, adv).compile().memory_analysis() \
+            .temp_size_in_bytes
+
+    assert temp_bytes(512 * 5) < temp_bytes(512 * 50) / 4
