@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The main job, sized for a 2-core CPU: GAIL (lambda_cvar=0) on Reacher from the shipped demonstrations;
-# RAIL at Table 1's lambda_cvar does not yet learn at this scale (see README).
+# RAIL at Table 1's lambda_cvar: python -m rail_jax.train env=reacher (see README, Status).
 run: $(STAMP)
 	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 iterations=200 out=runs/reacher-gail
 

@@ -54,7 +54,7 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
         s1, ep1 = d1.rollout(learner.init_state(c, reacher, jax.random.PRNGKey(3)))
         # ν₀ is one of the R's; off the tie, rounding cannot move that R across ν.
         s1 = s1.replace(nu=s1.nu - 0.01)
-        (da, ca, _, ma), (db, cb, _, mb) = d1.discriminator(s1, ep1), d5.discriminator(s1, ep1)
+        (da, _, _, ma), (db, _, _, mb) = d1.discriminator(s1, ep1), d5.discriminator(s1, ep1)
         for x, y in zip(jax.tree.leaves(da.disc), jax.tree.leaves(db.disc), strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(ma["train/disc_loss"], mb["train/disc_loss"], rtol=1e-5)
