@@ -29,11 +29,14 @@ def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
 
 def test_sweep_compiles_once(reacher, reacher_demos):
     ms = sweep.members([0.0, 0.25], [0.9, 0.8], [3])
-    step = jax.jit(jax.vmap(learner.make_train_step(CFG, reacher, reacher_demos[0])))
     states = sweep.init_states(CFG, reacher, ms)
+    # A compiled executable raises when fed other types than it was compiled for, so feeding it
+    # its own output proves one compilation serves every iteration (jit's _cache_size() can read
+    # 0 late in a long test session, when its fast-path cache has been bypassed).
+    step = jax.jit(jax.vmap(learner.make_train_step(CFG, reacher, reacher_demos[0])))
+    step = step.lower(states).compile()
     for _ in range(2):
         states, metrics = step(states)
-    assert step._cache_size() == 1
     assert metrics["train/nu"].shape == (4,)
     np.testing.assert_allclose(states.hp.alpha, [0.9, 0.8, 0.9, 0.8])
 
