@@ -50,8 +50,8 @@ class Config:
     value_steps: int = 5
     checkpoint_every: int = 50
     rollout_stop_early: bool = True  # stop simulating once every episode has ended
-    chunk_samples: int = 1 << 20  # value and policy passes run over slices of at most this many
-    # samples (whole time steps), bounding their memory; results are the same up to float sums
+    chunk_samples: int = 1 << 20  # discriminator, value and policy passes run over slices of at most
+    # this many samples (whole time steps), bounding their memory; same results up to float sums
 
     def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""
