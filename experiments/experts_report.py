@@ -43,9 +43,11 @@ def training(expert_dir: Path) -> dict:
         return {"trainer": m["trainer"], "env_steps": m["env_steps"], "seconds": m["seconds"],
                 "settings": m["settings"], "segments": m.get("segments", [])}
     last = json.loads((expert_dir / "metrics.jsonl").read_text().splitlines()[-1])
+    # origin.json: one segment's provenance, or a list of them for a training resumed in parts
     origin = json.loads((expert_dir / "origin.json").read_text())
     return {"trainer": "rail_jax.train reward=env (TRPO)", "env_steps": last["train/env_steps"],
-            "seconds": last["train/wall_s"], "segments": [origin]}
+            "seconds": last["train/wall_s"],
+            "segments": origin if isinstance(origin, list) else [origin]}
 
 
 def entry(env_name: str, episodes: int, seed: int) -> dict:

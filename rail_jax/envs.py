@@ -21,14 +21,16 @@ class Task:
 
 
 # Table 1 of the paper: training iterations, expert trajectories, lambda_CVaR.
-# Hopper's solver: measured on an H100 (2048 envs, random actions), the model's own 4/50 took
-# 13.95 ms a step, 1/4 (what brax sets for humanoid) 1.23 ms (experiments/results/
-# hopper-solver-sim.json). Walker2d and HalfCheetah are not measured yet and keep the model's.
+# Solvers: the cheapest setting measured whose one-step velocity error against a near-converged
+# solver is at most 0.5 % (experiments/results/solver-cpu.json). Hopper 1/4 (0.35 %; on an H100
+# at 2048 envs 1.23 ms a step against the model's 13.95, experiments/results/hopper-solver-sim.json);
+# Walker2d and HalfCheetah 4/8, as accurate as their models' 4/50 (1/4 errs by 11 % and 3.4 %)
+# and 1.5x and 2.3x faster on CPU; Humanoid keeps brax's 1/4.
 TASKS: dict[str, Task] = {
     "reacher": Task("reacher", 50, 200, 18, 0.25),
-    "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5),
+    "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8)),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
-    "walker2d": Task("walker2d", 1000, 500, 25, 0.25),
+    "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8)),
     "humanoid": Task("humanoid", 1000, 1500, 240, 0.75),
 }
 

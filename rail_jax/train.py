@@ -81,6 +81,7 @@ def run(cfg: Config, expert: learner.Demos | None = None,
     step = jax.jit(learner.make_train_step(cfg, env, expert))
     start = int(state.iteration)
     t0, t_last, steps_last = time.time(), time.time(), float(state.env_steps)
+    t0 -= _logged_wall_s(out / "metrics.jsonl", start)
     with open(out / "metrics.jsonl", "a") as log:
         for it in range(start + 1, cfg.iterations + 1):
             state, m = step(state)
@@ -96,6 +97,18 @@ def run(cfg: Config, expert: learner.Demos | None = None,
             (progress_fn or (lambda i, mm: print_progress(i, cfg.iterations, mm)))(it, m)
     mngr.close()
     return out
+
+
+def _logged_wall_s(log: Path, iteration: int) -> float:
+    """The wall seconds logged at `iteration` (0 if not logged), so that a resumed run's
+    train/wall_s counts the time of the segments before it."""
+    if iteration == 0 or not log.is_file():
+        return 0.0
+    for line in reversed(log.read_text().splitlines()):
+        m = json.loads(line)
+        if m.get("iteration") == iteration:
+            return float(m["train/wall_s"])
+    return 0.0
 
 
 def main(argv: list[str]) -> int:

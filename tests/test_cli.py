@@ -70,3 +70,6 @@ def test_end_to_end_and_resume(tmp_path):
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [x["iteration"] for x in lines] == [1, 2, 3]
     assert lines[2]["train/env_steps"] > lines[1]["train/env_steps"]
+    # wall time counts on across segments: iteration 3 adds only its own time to iteration 2's
+    own = (lines[2]["train/env_steps"] - lines[1]["train/env_steps"]) / lines[2]["train/steps_per_s"]
+    assert lines[2]["train/wall_s"] - lines[1]["train/wall_s"] == pytest.approx(own, abs=0.05)

@@ -8,9 +8,10 @@ def test_unknown_env_lists_valid_ones():
         envs.task("ant")
 
 
-def test_hopper_uses_its_solver_setting():
-    sys = envs.make("hopper").sys
-    assert (int(sys.opt.iterations), int(sys.opt.ls_iterations)) == envs.TASKS["hopper"].solver
+@pytest.mark.parametrize("name", ["hopper", "walker2d", "halfcheetah"])
+def test_task_uses_its_solver_setting(name):
+    sys = envs.make(name).sys
+    assert (int(sys.opt.iterations), int(sys.opt.ls_iterations)) == envs.TASKS[name].solver
 
 
 def test_table1_presets():
