@@ -4,7 +4,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from rail_jax import demos
+from rail_jax import demos, envs
 
 
 def _write(path, **over):
@@ -66,3 +66,13 @@ def test_shipped_reacher_demos_match_env(reacher, reacher_demos):
     assert d.act.shape[1:] == (50, reacher.action_size)
     assert meta["env"] == "reacher" and meta["obs_size"] == 11 and meta["act_size"] == 2
     assert json.dumps(meta)
+
+
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in demos.SHIPPED.glob("*/demos.npz")))
+def test_every_shipped_npz_matches_its_env(name):
+    d, meta = demos.load(demos.SHIPPED / name / "demos.npz", name)  # strict: sizes, lengths, NaN
+    env, task = envs.make(name), envs.task(name)
+    assert d.obs.shape[1:] == (task.episode_length, env.observation_size)
+    assert d.act.shape[1:] == (task.episode_length, env.action_size)
+    assert d.obs.shape[0] >= task.expert_trajectories
+    assert meta["env"] == name
