@@ -2,13 +2,16 @@
 # One device call's worth of GPU work, inside a wall-clock budget, everything it makes under $OUT.
 #
 #   BUDGET=570 BENCH="hopper:4096:ppo,phases hopper:256:sweep humanoid:4096" \
-#       EXPERTS="hopper walker2d" bash experiments/gpu_session.sh
+#       EXPERTS="hopper walker2d" REPRODUCE="env=hopper seeds=3 ..." bash experiments/gpu_session.sh
 #
 # BENCH items are ENV:NUM_ENVS[:PARTS]: rail_jax.bench measures raw simulation and training,
 # and the comma-separated PARTS add brax's PPO (ppo), the phase split (phases) and the
 # 16-member sweep (sweep). EXPERTS train (or resume, where runs/expert-ENV was carried in)
 # `rail_jax.expert` in the time left, shared evenly; each ends as $OUT/expert-ENV.tgz holding its
 # last checkpoint, expert.json and metrics, so the next call can carry runs/ and go on.
+# REPRODUCE runs experiments/reproduce.py with those arguments in the time left (max_seconds set
+# to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
+# and, once it has finished, its results.
 # Needs: the wheels in .whl (see README, GPU), COMMIT set to the commit that was sent.
 set -u
 start=$(date +%s)
@@ -46,4 +49,12 @@ for env in "$@"; do
     keep=$(ls -d "$d"/checkpoints/[0-9]*[0-9] 2>/dev/null | sort | tail -1)
     tar czf "$OUT/expert-$env.tgz" $(find "$d" -maxdepth 1 -type f) ${keep:+"$keep"}
 done
+if [[ -n ${REPRODUCE:-} ]]; then
+    env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$REPRODUCE")
+    t=$(( $(left) - 20 ))
+    # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the rest
+    echo "== reproduce $REPRODUCE (max_seconds $((t - 150)), limit ${t}s)"
+    timeout "$t" python3 experiments/reproduce.py $REPRODUCE max_seconds=$((t - 150))
+    tar czf "$OUT/reproduce-$env.tgz" runs/reproduce-"$env" $(ls -d experiments/results/"$env" 2>/dev/null)
+fi
 echo "== done in $(( $(date +%s) - start ))s"

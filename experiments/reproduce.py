@@ -3,11 +3,13 @@
 expert on the true return.
 
     python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
-        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [key=value ...]
+        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [key=value ...]
 
 Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
 from its checkpoints if `work` already holds one, so a long training spans several commands;
-each command trains up to `iterations` and then evaluates. Every agent is evaluated with
+each command trains up to `iterations` and then evaluates. With `max_seconds` a command
+that has not reached `iterations` after S seconds of training checkpoints there and exits
+without evaluating; the same command again goes on. Every agent is evaluated with
 `episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
 estimates from 50 trajectories are from the large-sample values); seeds are pooled.
 Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
@@ -19,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -30,17 +31,17 @@ from rail_jax.config import parse_overrides
 from rail_jax.demos import SHIPPED
 from rail_jax.train import load_demos
 
-OURS = ("seeds", "episodes", "many", "work", "out")
+OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds")
 
 
-def train(argv: list[str], env: str, seeds: int, work: Path):
+def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None):
     if (work / "sweep.json").is_file():
         cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
         cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
-    sweep.run(cfg, ms, load_demos(cfg))
-    return cfg, ms
+    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds) is not None
+    return cfg, ms, done
 
 
 def returns(cfg, ms, work: Path, n: int, expert_dir: Path) -> dict:
@@ -145,9 +146,13 @@ def main(argv: list[str]) -> int:
     work = Path(ours.get("work", f"runs/reproduce-{env}"))
     out = Path(ours.get("out", f"experiments/results/{env}"))
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.time()
-    cfg, ms = train(rest, env, seeds, work)
-    train_s = time.time() - t0
+    max_seconds = float(ours["max_seconds"]) if "max_seconds" in ours else None
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds)
+    last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
+    if not done:
+        print(f"stopped at iteration {last['iteration']} of {cfg.iterations} after max_seconds; "
+              f"the same command again goes on from {work}")
+        return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
     rets, rets_many = (returns(cfg, ms, work, k, expert_dir) for k in (n, many))
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
@@ -155,7 +160,7 @@ def main(argv: list[str]) -> int:
               f"episodes_{many}": t_many, "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "num_envs": cfg.num_envs,
               "expert_trajectories": cfg.expert_trajectories, "expert": str(expert_dir),
-              "train_seconds": train_s,
+              "train_seconds": last["train/wall_s"],
               **provenance.record("python experiments/reproduce.py " + " ".join(argv)),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))

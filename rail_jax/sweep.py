@@ -27,7 +27,7 @@ import numpy as np
 
 from rail_jax import checkpoint, envs, learner
 from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, to_dict
-from rail_jax.train import load_demos
+from rail_jax.train import load_demos, resume_log
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,8 +48,11 @@ def init_states(cfg: Config, env, ms: list[Member]):
     return jax.vmap(lambda k, lam, a: learner.init_state(cfg, env, k, lam, a))(keys, lams, alphas)
 
 
-def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
-    """Trains all members for cfg.iterations; returns (and writes) the summary."""
+def run(cfg: Config, ms: list[Member], expert=None, progress=True,
+        max_seconds: float | None = None) -> dict | None:
+    """Trains all members for cfg.iterations; returns (and writes) the summary. With
+    `max_seconds`, stops at the first iteration past that many seconds of this call, saves a
+    checkpoint there and returns None if cfg.iterations is not reached (resume goes on)."""
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = load_demos(cfg)
@@ -67,11 +70,14 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
     if cfg.resume is not None:
         states = _restore(states, dirs)
     start = int(states.iteration[0])
-    logs = [open(d / "metrics.jsonl", "a" if start else "w") for d in dirs]
-    t0 = time.time()
+    t_call = time.time()
+    t0 = t_call - max(resume_log(d / "metrics.jsonl", start) for d in dirs)
+    logs = [open(d / "metrics.jsonl", "a") for d in dirs]
+    it = start
     for it in range(start + 1, cfg.iterations + 1):
         states, metrics = step(states)
-        if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
+        out_of_time = max_seconds is not None and time.time() - t_call > max_seconds
+        if it % cfg.checkpoint_every == 0 or it == cfg.iterations or out_of_time:
             for i, mngr in enumerate(mngrs):
                 checkpoint.save(mngr, it, _member(states, i))
         metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
@@ -83,10 +89,14 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True) -> dict:
             steps = metrics["train/env_steps"].sum()
             print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "
                   f"| return {metrics['train/return_mean'].mean():9.2f}", flush=True)
+        if out_of_time:
+            break
     for log in logs:
         log.close()
     for mngr in mngrs:
         mngr.close()
+    if it < cfg.iterations:
+        return None
     final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
     return write_summary(out, ms, {k: np.array([f[k] for f in final]) for k in final[0]})
 

@@ -81,7 +81,7 @@ def run(cfg: Config, expert: learner.Demos | None = None,
     step = jax.jit(learner.make_train_step(cfg, env, expert))
     start = int(state.iteration)
     t0, t_last, steps_last = time.time(), time.time(), float(state.env_steps)
-    t0 -= _logged_wall_s(out / "metrics.jsonl", start)
+    t0 -= resume_log(out / "metrics.jsonl", start)
     with open(out / "metrics.jsonl", "a") as log:
         for it in range(start + 1, cfg.iterations + 1):
             state, m = step(state)
@@ -99,16 +99,14 @@ def run(cfg: Config, expert: learner.Demos | None = None,
     return out
 
 
-def _logged_wall_s(log: Path, iteration: int) -> float:
-    """The wall seconds logged at `iteration` (0 if not logged), so that a resumed run's
-    train/wall_s counts the time of the segments before it."""
-    if iteration == 0 or not log.is_file():
-        return 0.0
-    for line in reversed(log.read_text().splitlines()):
-        m = json.loads(line)
-        if m.get("iteration") == iteration:
-            return float(m["train/wall_s"])
-    return 0.0
+def resume_log(log: Path, iteration: int) -> float:
+    """Cuts the metrics log back to the iterations up to `iteration` (the checkpoint resumed
+    from; a command killed after its last checkpoint logged more) and returns the wall seconds
+    logged there, so that a resumed run's train/wall_s counts the segments before it."""
+    rows = [json.loads(x) for x in log.read_text().splitlines()] if log.is_file() else []
+    rows = [r for r in rows if r["iteration"] <= iteration]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return float(rows[-1]["train/wall_s"]) if rows else 0.0
 
 
 def main(argv: list[str]) -> int:

@@ -58,14 +58,21 @@ def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos)
     whole, split = tmp_path / "whole", tmp_path / "split"
     base = dataclasses.replace(CFG, iterations=4, checkpoint_every=2)
     sweep.run(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
-    sweep.run(dataclasses.replace(base, iterations=2, out=str(split)), ms, demos, progress=False)
+    # out of time after iteration 1: checkpoint there, no summary
+    assert sweep.run(dataclasses.replace(base, out=str(split)), ms, demos, progress=False,
+                     max_seconds=0) is None
+    # as if a command had been killed after logging past its last checkpoint
+    log = split / "member-00" / "metrics.jsonl"
+    log.write_text(log.read_text() + json.dumps({"iteration": 2, "train/wall_s": 1e6}) + "\n")
     cfg, ms2 = sweep.parse([f"resume={split}", "iterations=4"])
     assert ms2 == ms and cfg.iterations == 4
-    sweep.run(cfg, ms2, demos, progress=False)
+    assert sweep.run(cfg, ms2, demos, progress=False) is not None
     for i in range(2):
         a, b = ([json.loads(x) for x in (d / f"member-{i:02d}" / "metrics.jsonl").open()]
                 for d in (whole, split))
         assert [r["iteration"] for r in b] == [1, 2, 3, 4]
+        walls = [r["train/wall_s"] for r in b]
+        assert walls == sorted(walls) and walls[-1] < 1e6
         np.testing.assert_allclose(a[-1]["train/return_mean"], b[-1]["train/return_mean"], rtol=1e-4)
         np.testing.assert_allclose(a[-1]["train/nu"], b[-1]["train/nu"], rtol=1e-4, atol=1e-6)
     agent = policies.load(split / "member-01")
