@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -159,7 +160,7 @@ def main(argv: list[str]) -> int:
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
               f"episodes_{many}": t_many, "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "num_envs": cfg.num_envs,
-              "expert_trajectories": cfg.expert_trajectories, "expert": str(expert_dir),
+              "expert_trajectories": cfg.expert_trajectories, "expert_dir": os.path.relpath(expert_dir),
               "train_seconds": last["train/wall_s"],
               **provenance.record("python experiments/reproduce.py " + " ".join(argv)),
               "config": dataclasses.asdict(cfg)}

@@ -1,0 +1,37 @@
+"""experiments/reproduce.py end to end on Reacher at toy scale: a command stopped by
+max_seconds, the same command going on, and the table the issue specifies."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+spec = importlib.util.spec_from_file_location(
+    "reproduce", Path(__file__).parents[1] / "experiments" / "reproduce.py")
+reproduce = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(reproduce)
+
+
+def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
+    work, out = tmp_path / "work", tmp_path / "out"
+    argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "iterations=2",
+            f"work={work}", f"out={out}"]
+    assert reproduce.main(argv + ["max_seconds=0"]) == 0
+    assert not (out / "table.json").exists()
+    for member in ("member-00", "member-01"):  # GAIL and RAIL, seed 0
+        rows = (work / member / "metrics.jsonl").read_text().splitlines()
+        assert [json.loads(r)["iteration"] for r in rows] == [1]
+    assert reproduce.main(argv) == 0
+    t = json.loads((out / "table.json").read_text())
+    for agent in ("expert", "gail", "rail"):
+        for k in ("mean_return", "var", "cvar"):
+            lo, hi = t[agent][k]["ci95"]
+            assert lo <= t[agent][k]["value"] <= hi
+    for agent in ("gail", "rail"):
+        assert {"rel_var", "rel_cvar"} <= set(t[agent])
+    assert {"gr_var", "gr_cvar", "card", "commit", "command", "episodes_8"} <= set(t)
+    assert t["seeds"] == [0] and t["episodes"] == 4 and t["iterations"] == 2
+    assert t["lambda_cvar"] == 0.25  # Table 1's for Reacher
+    rows = (work / "member-01" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(r)["iteration"] for r in rows] == [1, 2]
+    for f in ("table.md", "histogram.png", "training.png"):
+        assert (out / f).stat().st_size > 0
