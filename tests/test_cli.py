@@ -26,7 +26,7 @@ def test_help_lists_every_key(capsys):
     (["num_envs=0"], "num_envs: must be >= 1"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
-    (["env=walker2d"], "expert: no demonstrations shipped for walker2d"),
+    (["env=halfcheetah"], "expert: no demonstrations shipped for halfcheetah"),
     (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected bool"),
 ])
 def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
