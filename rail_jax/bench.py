@@ -176,7 +176,8 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
         rec["sweep_members"] = k
         ms = sweep.members([cfg.lambda_cvar], [cfg.alpha], list(range(k)))
         attempt("sweep_steps_per_s", lambda: _steps_per_s(
-            jax.vmap(step), sweep.init_states(cfg, env, ms), iterations, k * per_iteration)[0])
+            sweep.make_step(cfg, env, expert), sweep.init_states(cfg, env, ms), iterations,
+            k * per_iteration)[0])
     if with_ppo:
         attempt("ppo_steps_per_s", lambda: ppo_steps_per_s(env_name, num_envs))
     if with_phases:

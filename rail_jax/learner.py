@@ -204,7 +204,8 @@ class Phases(NamedTuple):
     finish: Callable  # (state, ep, step_cost) -> (state, metrics)
 
 
-def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True) -> Phases:
+def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True,
+                axis_name: str | None = None) -> Phases:
     """The four parts of one iteration (rollout, discriminator, value, policy with ν) and the
     bookkeeping after them; see `make_train_step`."""
     cfg = cfg.resolved()
@@ -220,7 +221,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     def do_rollout(state: TrainState):
         key, k_roll = jax.random.split(state.key)
         ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length,
-                     cfg.rollout_stop_early)
+                     cfg.rollout_stop_early, axis_name)
         state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
@@ -284,14 +285,16 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     return Phases(do_rollout, do_discriminator, do_value, do_policy, do_finish)
 
 
-def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True):
+def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True,
+                    axis_name: str | None = None):
     """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
 
     with_cvar=False leaves the CVaR terms out of the program altogether (plain GAIL); it exists
     so tests can check that λ_CVaR = 0 reproduces it. reward="env" trains on the true reward
-    (no discriminator, no CVaR): that is how experts are trained.
+    (no discriminator, no CVaR): that is how experts are trained. A sweep passes the `axis_name`
+    it vmaps over, so that the members' rollouts stop together (see `rollout.rollout`).
     """
-    p = make_phases(cfg, env, demos, with_cvar)
+    p = make_phases(cfg, env, demos, with_cvar, axis_name)
 
     def train_step(state: TrainState):
         state, ep = p.rollout(state)

@@ -32,7 +32,7 @@ class Episodes(NamedTuple):
 
 
 def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
-            stop_early: bool = False) -> Episodes:
+            stop_early: bool = False, axis_name: str | None = None) -> Episodes:
     """Runs `num_envs` episodes of at most `length` steps.
 
     act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch.
@@ -41,6 +41,9 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
     stop_early=True stops stepping once every episode has ended (a lax.while_loop writing into
     preallocated buffers; the steps it skips are masked anyway), which early in training, when
     episodes last tens of steps, saves most of the simulation. Both give the same valid steps.
+    Under `jax.vmap(..., axis_name=axis_name)` (a sweep's members) the loop runs until every
+    member's episodes have ended: the shared stop test keeps the step counter unbatched, where a
+    per-member one would make vmap select between old and new copies of every buffer each step.
     """
     reset_key, scan_key = jax.random.split(key)
     state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
@@ -69,8 +72,14 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
             carry, out = step(carry, keys[t])
             return t + 1, carry, jax.tree.map(lambda b, x: b.at[t].set(x), bufs, out)
 
+        def running(c):
+            any_alive = jnp.any(c[1][1])
+            if axis_name is not None:
+                any_alive = jax.lax.psum(any_alive.astype(jnp.int32), axis_name) > 0
+            return (c[0] < length) & any_alive
+
         _, (state, alive), out = jax.lax.while_loop(
-            lambda c: (c[0] < length) & jnp.any(c[1][1]), body, (jnp.int32(1), (state, alive), bufs))
+            running, body, (jnp.int32(1), (state, alive), bufs))
     else:
         (state, alive), out = jax.lax.scan(step, (state, alive), keys)
     final_obs = jnp.where(alive[:, None], state.obs, 0.0)

@@ -30,6 +30,9 @@ from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_ove
 from rail_jax.train import load_demos, resume_log
 
 
+MEMBERS = "members"  # the vmapped axis of a sweep
+
+
 @dataclasses.dataclass(frozen=True)
 class Member:
     lambda_cvar: float
@@ -48,6 +51,12 @@ def init_states(cfg: Config, env, ms: list[Member]):
     return jax.vmap(lambda k, lam, a: learner.init_state(cfg, env, k, lam, a))(keys, lams, alphas)
 
 
+def make_step(cfg: Config, env, expert=None):
+    """Every member's train step at once: states stacked on a leading axis -> (states, metrics)."""
+    return jax.vmap(learner.make_train_step(cfg, env, expert, axis_name=MEMBERS),
+                    axis_name=MEMBERS)
+
+
 def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         max_seconds: float | None = None) -> dict | None:
     """Trains all members for cfg.iterations; returns (and writes) the summary. With
@@ -64,7 +73,7 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         (d / "config.json").write_text(json.dumps(to_dict(member_cfg), indent=2))
     (out / "sweep.json").write_text(json.dumps(
         {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms]}, indent=2))
-    step = jax.jit(jax.vmap(learner.make_train_step(cfg, env, expert)))
+    step = jax.jit(make_step(cfg, env, expert))
     states = init_states(cfg, env, ms)
     mngrs = [checkpoint.manager(d) for d in dirs]
     if cfg.resume is not None:

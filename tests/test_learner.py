@@ -107,3 +107,21 @@ def test_stopping_early_gives_the_same_episodes(hopper):
         np.testing.assert_allclose(np.asarray(getattr(short, name))[mask],
                                    np.asarray(getattr(full, name))[mask], rtol=1e-4, atol=1e-4,
                                    err_msg=name)
+
+
+def test_sweep_members_stop_together(hopper):
+    """Members vmapped with the sweep's axis name get each one's own episodes, and their loop
+    keeps one step counter for all (a batched counter makes vmap copy every buffer each step)."""
+    def act(obs, key):
+        a = 3.0 * jax.random.normal(key, (obs.shape[0], hopper.action_size))
+        return a, a, jnp.zeros_like(a)
+
+    keys = jax.random.split(jax.random.PRNGKey(5), 2)
+    together = jax.vmap(lambda k: rollout(hopper, act, k, 8, 1000, True, "m"), axis_name="m")
+    both = jax.jit(together)(keys)
+    for i in range(2):
+        alone = jax.jit(lambda k: rollout(hopper, act, k, 8, 1000, True))(keys[i])
+        np.testing.assert_array_equal(both.mask[i], alone.mask)
+        np.testing.assert_allclose(both.reward[i], alone.reward, rtol=1e-4, atol=1e-4)
+    loop = next(e for e in jax.make_jaxpr(together)(keys).eqns if e.primitive.name == "while")
+    assert loop.outvars[0].aval.shape == ()

@@ -33,7 +33,7 @@ def test_sweep_compiles_once(reacher, reacher_demos):
     # A compiled executable raises when fed other types than it was compiled for, so feeding it
     # its own output proves one compilation serves every iteration (jit's _cache_size() can read
     # 0 late in a long test session, when its fast-path cache has been bypassed).
-    step = jax.jit(jax.vmap(learner.make_train_step(CFG, reacher, reacher_demos[0])))
+    step = jax.jit(sweep.make_step(CFG, reacher, reacher_demos[0]))
     step = step.lower(states).compile()
     for _ in range(2):
         states, metrics = step(states)
