@@ -52,6 +52,9 @@ class Config:
     rollout_stop_early: bool = True  # stop simulating once every episode has ended
     chunk_samples: int = 1 << 20  # discriminator, value and policy passes run over slices of at most
     # this many samples (whole time steps), bounding their memory; same results up to float sums
+    time_slices: int | None = None  # at least this many slices, so that those past the batch's
+    # longest episode are skipped; None: 10 where episodes end early (hopper, walker2d,
+    # humanoid), 1 where they never do (reacher, halfcheetah)
 
     def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""
@@ -62,6 +65,7 @@ class Config:
             iterations=t.iterations if self.iterations is None else self.iterations,
             expert_trajectories=(t.expert_trajectories if self.expert_trajectories is None
                                  else self.expert_trajectories),
+            time_slices=(10 if t.falls else 1) if self.time_slices is None else self.time_slices,
         )
 
 
@@ -86,7 +90,8 @@ _RANGES = {  # key: (test, what the value must be)
     "value_lr": (lambda v: v > 0.0, "> 0"),
 }
 _POSITIVE_INTS = ("num_envs", "iterations", "expert_trajectories", "cg_iters",
-                  "line_search_steps", "hidden", "disc_steps", "checkpoint_every", "chunk_samples")
+                  "line_search_steps", "hidden", "disc_steps", "checkpoint_every", "chunk_samples",
+                  "time_slices")
 _NON_NEGATIVE_INTS = ("seed", "value_steps")
 
 

@@ -84,9 +84,11 @@ def _flat_expert(demos: Demos):
     return demos.obs.reshape(n * t, -1), demos.act.reshape(n * t, -1), mask.reshape(-1)
 
 
-def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chunks: int):
+def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chunks: int,
+                 live=None):
     """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5).
-    The policy batch's terms are summed over `n_chunks` slices of time steps."""
+    The policy batch's terms are summed over `n_chunks` slices of time steps, the first `live`
+    of them (see chunks.live)."""
     _, disc_tx = _optimizers(cfg)
     e_obs, e_act, e_mask = expert
     discount = cfg.gamma ** jnp.arange(ep.mask.shape[0], dtype=jnp.float32)
@@ -100,7 +102,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
                     jnp.sum(c, axis=0))
 
         policy, costs, cost_sums = chunks.chunked_sum(
-            slice_sums, (ep.obs, ep.env_action, ep.mask, discount), n_chunks)
+            slice_sums, (ep.obs, ep.env_action, ep.mask, discount), n_chunks, live)
         e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
         loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
                                         cfg.disc_ent_coef)
@@ -122,7 +124,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
     return params, opt, loss[-1], acc[0]
 
 
-def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: int):
+def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: int, live=None):
     value_tx, _ = _optimizers(cfg)
     n = jnp.maximum(ep.mask.sum(), 1)
 
@@ -132,7 +134,8 @@ def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: 
             v = nets.value.apply(state.norm, params, obs, frac)
             return jnp.sum(jnp.where(mask, (v - target) ** 2, 0.0))
 
-        return chunks.chunked_sum(squared_error, (ep.obs, time_frac, targets, ep.mask), n_chunks) / n
+        return chunks.chunked_sum(squared_error, (ep.obs, time_frac, targets, ep.mask), n_chunks,
+                                  live) / n
 
     def step(carry, _):
         params, opt = carry
@@ -145,10 +148,11 @@ def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: 
     return params, opt, (loss[-1] if cfg.value_steps else jnp.float32(0.0))
 
 
-def policy_objectives(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
+def policy_objectives(cfg, nets, state, ep: Episodes, adv, n_chunks: int, live=None):
     """(surrogate, kl, entropy) of flat policy parameters θ over the valid steps of `ep`: TRPO's
     E[π_θ/π_old · adv] (+ entropy bonus), mean KL(π_old || π_θ), and π_θ's mean entropy, each
-    summed over `n_chunks` slices of time steps; and the θ of `state`'s policy with its unravel."""
+    summed over `n_chunks` slices of time steps (the first `live` of them); and the θ of
+    `state`'s policy with its unravel."""
     theta0, unravel = ravel_pytree(state.policy)
     n = jnp.maximum(ep.mask.sum(), 1)
     old_logp = networks.gaussian_log_prob(ep.mean, ep.log_std, ep.action)
@@ -160,7 +164,7 @@ def policy_objectives(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
                 mean, log_std = nets.policy.apply(state.norm, unravel(theta), d[0])
                 return jnp.sum(jnp.where(d[-1], term(mean, log_std, d), 0.0))
 
-            return chunks.chunked_sum(slice_sum, data, n_chunks) / n
+            return chunks.chunked_sum(slice_sum, data, n_chunks, live) / n
 
         return mean_of
 
@@ -175,10 +179,10 @@ def policy_objectives(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
             theta0, unravel)
 
 
-def _update_policy(cfg, nets, state, ep: Episodes, adv, n_chunks: int):
+def _update_policy(cfg, nets, state, ep: Episodes, adv, n_chunks: int, live=None):
     """TRPO on the surrogate (Algorithm 1, line 6)."""
     surrogate, kl, entropy, theta0, unravel = policy_objectives(cfg, nets, state, ep, adv,
-                                                                n_chunks)
+                                                                n_chunks, live)
     theta, info = trpo.trpo_step(surrogate, kl, theta0, cfg.max_kl, cfg.cg_damping,
                                  cfg.cg_iters, cfg.line_search_steps)
     return unravel(theta), info, entropy(theta)
@@ -211,7 +215,10 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
-    n_chunks = chunks.count(length, cfg.num_envs, cfg.chunk_samples)
+    n_chunks = chunks.count(length, cfg.num_envs, cfg.chunk_samples, cfg.time_slices)
+
+    def live(ep: Episodes):
+        return chunks.live(ep.mask, n_chunks, axis_name)
     imitate = cfg.reward == "gail"
     if imitate and demos is None:
         raise ValueError("reward='gail' needs expert demonstrations")
@@ -233,7 +240,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             return state, -ep.reward, ep.reward, {}
         m = {}
         disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
-            cfg, nets, state, ep, expert, with_cvar, n_chunks)
+            cfg, nets, state, ep, expert, with_cvar, n_chunks, live(ep))
         logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
         step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
@@ -247,7 +254,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
                                       cfg.gamma, cfg.gae_lambda)
         value, value_opt, loss = _update_value(cfg, nets, state, ep, time_frac, targets,
-                                               n_chunks)
+                                               n_chunks, live(ep))
         state = state.replace(value=value, value_opt=value_opt)
         return state, advantages.standardize(adv, ep.mask), {"train/value_loss": loss}
 
@@ -261,7 +268,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
                               cfg.nu_lr, cfg.nu_scale_by_lambda)
             m["train/cvar_weight_mean"] = jnp.mean(w)
             m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha)
-        policy, info, entropy = _update_policy(cfg, nets, state, ep, adv, n_chunks)
+        policy, info, entropy = _update_policy(cfg, nets, state, ep, adv, n_chunks, live(ep))
         m.update({"train/kl": info.kl, "train/step_accepted": info.accepted.astype(jnp.float32),
                   "train/surrogate_gain": info.improvement, "train/entropy": entropy})
         return state.replace(policy=policy, nu=nu), m

@@ -29,7 +29,6 @@ from rail_jax import checkpoint, envs, learner
 from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, to_dict
 from rail_jax.train import load_demos, resume_log
 
-
 MEMBERS = "members"  # the vmapped axis of a sweep
 
 

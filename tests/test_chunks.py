@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import chunks, learner, trpo
+from rail_jax import chunks, demos, learner, trpo
 from rail_jax.config import Config
 
 
@@ -16,6 +16,35 @@ from rail_jax.config import Config
 ])
 def test_count(length, envs, cap, want):
     assert chunks.count(length, envs, cap) == want
+
+
+@pytest.mark.parametrize("length, envs, cap, at_least, want", [
+    (1000, 32, 1 << 20, 10, 10), (1000, 4096, 1 << 20, 3, 4), (1000, 4096, 1 << 20, 7, 8),
+    (50, 8, 1 << 20, 100, 50),
+])
+def test_count_at_least(length, envs, cap, at_least, want):
+    assert chunks.count(length, envs, cap, at_least) == want
+
+
+def test_skipping_slices_past_the_longest_episode_changes_nothing():
+    lengths = jax.numpy.array([3, 7, 0, 5])
+    mask = jax.numpy.arange(20)[:, None] < lengths[None, :]  # [T=20, B=4]
+    x = jax.random.normal(jax.random.PRNGKey(0), (20, 4, 2))
+    assert int(chunks.live(mask, 5)) == 2  # slices of 4 steps; the longest episode has 7
+    assert int(chunks.live(mask, 20)) == 7
+    assert int(chunks.live(mask & False, 5)) == 0
+
+    def total(w, live):
+        def f(d):
+            obs, m = d
+            return jax.numpy.sum(jax.numpy.where(m[..., None], jax.numpy.tanh(obs @ w), 0.0))
+        return chunks.chunked_sum(f, (x, mask), 5, live)
+
+    w = jax.random.normal(jax.random.PRNGKey(1), (2, 3))
+    live = chunks.live(mask, 5)
+    np.testing.assert_allclose(total(w, live), total(w, None), rtol=1e-6)
+    np.testing.assert_allclose(jax.grad(total)(w, live), jax.grad(total)(w, None), rtol=1e-5)
+    assert abs(float(total(w, live - 1) - total(w, None))) > 1e-3  # a skipped live slice shows
 
 
 def test_chunked_sum_and_its_gradient_match_the_whole_sum():
@@ -85,3 +114,27 @@ def test_slicing_bounds_the_policy_phase_memory(reacher, reacher_demos):
             .temp_size_in_bytes
 
     assert temp_bytes(512 * 5) < temp_bytes(512 * 50) / 4
+
+
+def test_hopper_passes_skip_the_padding_and_match_the_whole_batch(hopper):
+    # A fresh policy falls within tens of Hopper's 1000 steps, so most slices are skipped.
+    cfg = Config(env="hopper", num_envs=8, value_steps=2, time_slices=1)
+    d, _ = demos.load(demos.shipped_path("hopper"), "hopper")
+    whole, part = (learner.make_phases(c, hopper, d)
+                   for c in (cfg, dataclasses.replace(cfg, time_slices=None)))
+    s, ep = whole.rollout(learner.init_state(cfg, hopper, jax.random.PRNGKey(3)))
+    assert int(chunks.live(ep.mask, 10)) < 5
+    (sa, _, ra, ma), (sb, _, _, mb) = whole.discriminator(s, ep), part.discriminator(s, ep)
+    np.testing.assert_allclose(ma["train/disc_loss"], mb["train/disc_loss"], rtol=1e-5)
+    for x, y in zip(jax.tree.leaves(sa.disc), jax.tree.leaves(sb.disc), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    (va, adv, _), (vb, _, _) = whole.value(sa, ep, ra), part.value(sa, ep, ra)
+    for x, y in zip(jax.tree.leaves(va.value), jax.tree.leaves(vb.value), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    nets = learner.make_nets(cfg, hopper)
+    a = learner.policy_objectives(cfg, nets, va, ep, adv, 1)
+    b = learner.policy_objectives(cfg, nets, va, ep, adv, 10, chunks.live(ep.mask, 10))
+    theta = a[3] + 0.01 * jax.random.normal(jax.random.PRNGKey(4), a[3].shape)
+    for f, g in zip(a[:3], b[:3], strict=True):
+        np.testing.assert_allclose(f(theta), g(theta), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(jax.grad(f)(theta), jax.grad(g)(theta), rtol=1e-4, atol=1e-7)

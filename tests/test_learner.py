@@ -3,9 +3,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from rail_jax import envs, learner
+from rail_jax import learner
 from rail_jax.config import Config
 from rail_jax.rollout import rollout
 
@@ -50,11 +49,6 @@ def test_lambda_zero_is_gail_exactly(reacher, reacher_demos):
 
 def ravel(tree):
     return np.concatenate([np.ravel(x) for x in jax.tree.leaves(tree)])
-
-
-@pytest.fixture(scope="module")
-def hopper():
-    return envs.make("hopper")
 
 
 def test_rollout_masks_after_termination(hopper):
