@@ -35,13 +35,15 @@ from rail_jax.train import load_demos
 OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds")
 
 
-def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None):
+def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
+          command: str):
     if (work / "sweep.json").is_file():
         cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
         cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
-    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds) is not None
+    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds,
+                     command=command) is not None
     return cfg, ms, done
 
 
@@ -148,7 +150,8 @@ def main(argv: list[str]) -> int:
     out = Path(ours.get("out", f"experiments/results/{env}"))
     out.mkdir(parents=True, exist_ok=True)
     max_seconds = float(ours["max_seconds"]) if "max_seconds" in ours else None
-    cfg, ms, done = train(rest, env, seeds, work, max_seconds)
+    command = "python experiments/reproduce.py " + " ".join(argv)
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} after max_seconds; "
@@ -162,7 +165,8 @@ def main(argv: list[str]) -> int:
               "iterations": cfg.iterations, "num_envs": cfg.num_envs,
               "expert_trajectories": cfg.expert_trajectories, "expert_dir": os.path.relpath(expert_dir),
               "train_seconds": last["train/wall_s"],
-              **provenance.record("python experiments/reproduce.py " + " ".join(argv)),
+              "training": json.loads((work / "sweep.json").read_text()).get("segments", []),
+              **provenance.record(command),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
     (out / "table.md").write_text(markdown(env, t, t_many, n, many))

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import checkpoint, envs, learner
+from rail_jax import checkpoint, envs, learner, provenance
 from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, to_dict
 from rail_jax.train import load_demos, resume_log
 
@@ -57,10 +57,11 @@ def make_step(cfg: Config, env, expert=None):
 
 
 def run(cfg: Config, ms: list[Member], expert=None, progress=True,
-        max_seconds: float | None = None) -> dict | None:
+        max_seconds: float | None = None, command: str | None = None) -> dict | None:
     """Trains all members for cfg.iterations; returns (and writes) the summary. With
     `max_seconds`, stops at the first iteration past that many seconds of this call, saves a
-    checkpoint there and returns None if cfg.iterations is not reached (resume goes on)."""
+    checkpoint there and returns None if cfg.iterations is not reached (resume goes on).
+    sweep.json lists each call's iterations with its card, commit and `command`."""
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = load_demos(cfg)
@@ -70,8 +71,11 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         d.mkdir(parents=True, exist_ok=True)
         member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
         (d / "config.json").write_text(json.dumps(to_dict(member_cfg), indent=2))
-    (out / "sweep.json").write_text(json.dumps(
-        {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms]}, indent=2))
+    meta_path = out / "sweep.json"
+    segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
+    meta = {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms],
+            "segments": segments}
+    meta_path.write_text(json.dumps(meta, indent=2))
     step = jax.jit(make_step(cfg, env, expert))
     states = init_states(cfg, env, ms)
     mngrs = [checkpoint.manager(d) for d in dirs]
@@ -103,6 +107,10 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         log.close()
     for mngr in mngrs:
         mngr.close()
+    if it > start:
+        segments.append({**provenance.record(command or " ".join(sys.argv)),
+                         "iterations": f"{start + 1}-{it}"})
+        meta_path.write_text(json.dumps(meta, indent=2))
     if it < cfg.iterations:
         return None
     final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
@@ -217,7 +225,7 @@ def main(argv: list[str]) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    run(cfg, ms, expert)
+    run(cfg, ms, expert, command="python -m rail_jax.sweep " + " ".join(argv))
     print(f"results in {cfg.out}/ (member-NN/, summary.json, summary.md, summary.png)")
     return 0
 

@@ -31,6 +31,9 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
     assert {"gr_var", "gr_cvar", "card", "commit", "command", "episodes_8"} <= set(t)
     assert t["seeds"] == [0] and t["episodes"] == 4 and t["iterations"] == 2
     assert t["lambda_cvar"] == 0.25  # Table 1's for Reacher
+    assert [seg["iterations"] for seg in t["training"]] == ["1-1", "2-2"]
+    assert all({"card", "commit", "date"} <= set(seg) and "max_seconds=0" in seg["command"]
+               for seg in t["training"][:1])
     rows = (work / "member-01" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(r)["iteration"] for r in rows] == [1, 2]
     for f in ("table.md", "histogram.png", "training.png"):
