@@ -8,8 +8,9 @@ Per batch size B it measures
 1. raw simulation: B envs, one episode length of uniform random actions in one jitted lax.scan
    over a vmapped env.step (the ceiling: nothing but the physics);
 2. RAIL training (Table 1's λ_CVaR): env steps per second over whole iterations. Rollouts run
-   the full episode length (rollout_stop_early=false), so each iteration simulates B × T steps,
-   as one of a policy that no longer falls does;
+   the full episode length (rollout_stop_early=false) and the learning passes cover every step
+   (time_slices=1), so each iteration simulates and learns from B × T steps, as one of a
+   policy that no longer falls does;
 3. brax's PPO trainer with its published settings for the env (rail_jax.ppo), B envs;
 4. a K-member sweep (K = sweep_members, fewer where K × B would exceed max_sweep_envs), B envs
    each, against one member (sweep_members=0 leaves it out);
@@ -144,7 +145,8 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
     sweep_members=0 leaves the sweep out. `report` gets the record so far after each part, so
     a command cut short keeps what it measured; the parts run from the most to the least
     needed (simulation, training, sweep, PPO, phases)."""
-    cfg = Config(env=env_name, num_envs=num_envs, rollout_stop_early=False).resolved()
+    cfg = Config(env=env_name, num_envs=num_envs, rollout_stop_early=False,
+                 time_slices=1).resolved()
     env, length = envs.make(env_name), envs.task(env_name).episode_length
     try:
         expert = load_demos(cfg)
