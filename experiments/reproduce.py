@@ -11,7 +11,8 @@ each command trains up to `iterations` and then evaluates. With `max_seconds` a 
 that has not reached `iterations` after S seconds of training checkpoints there and exits
 without evaluating; the same command again goes on. Every agent is evaluated with
 `episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
-estimates from 50 trajectories are from the large-sample values); seeds are pooled.
+estimates from 50 trajectories are from the large-sample values); seeds are pooled, and each
+seed is also reported alone (`per_seed`), since training seeds vary more than episodes do.
 Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
 (Figure 3).
 """
@@ -48,24 +49,39 @@ def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float 
 
 
 def returns(cfg, ms, work: Path, n: int, expert_dir: Path) -> dict:
-    """Pooled true returns of n episodes per seed: expert (n × seeds), gail, rail."""
+    """True returns of n episodes: the expert's (n × seeds) and, per seed, GAIL's and RAIL's.
+    GAIL and RAIL of one seed roll out with the same key (common random numbers), so their
+    difference is the policies' alone: two equal policies score equal episodes."""
     key = jax.random.PRNGKey(12345)
-    out = {"expert": policies.returns(policies.load(expert_dir), n * len(ms) // 2, key, False)}
-    for name, lam in (("gail", 0.0), ("rail", cfg.lambda_cvar)):
-        idx = [i for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == (lam == 0.0)]
-        out[name] = np.concatenate([policies.returns(policies.load(work / f"member-{i:02d}"), n,
-                                                     jax.random.fold_in(key, i), False)
-                                    for i in idx])
+    seeds = sorted({m.seed for m in ms})
+    out = {"expert": policies.returns(policies.load(expert_dir), n * len(seeds), key, False)}
+    for name, is_gail in (("gail", True), ("rail", False)):
+        out[name] = {m.seed: policies.returns(policies.load(work / f"member-{i:02d}"), n,
+                                              jax.random.fold_in(key, m.seed), False)
+                     for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == is_gail}
     return out
 
 
+def pooled(rets: dict) -> dict:
+    return {k: v if k == "expert" else np.concatenate([v[s] for s in sorted(v)])
+            for k, v in rets.items()}
+
+
 def table(rets: dict, alpha: float) -> dict:
-    rep = evaluate.report({"expert": rets["expert"], "gail": rets["gail"], "run": rets["rail"]},
-                          alpha=alpha)
-    rep["rail"] = rep.pop("run")
-    keep = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
-    t = {name: {k: v for k, v in rep[name].items() if k in keep} for name in ("expert", "gail", "rail")}
-    return {**t, "gr_var": rep["gr_var"], "gr_cvar": rep["gr_cvar"]}
+    """Table 2's and Table 3's figures, seeds pooled, and under `per_seed` each seed's GAIL
+    and RAIL against the same expert episodes."""
+    def one(r):
+        rep = evaluate.report({"expert": r["expert"], "gail": r["gail"], "run": r["rail"]},
+                              alpha=alpha)
+        rep["rail"] = rep.pop("run")
+        keep = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
+        t = {k: {m: v for m, v in rep[k].items() if m in keep} for k in ("expert", "gail", "rail")}
+        return {**t, "gr_var": rep["gr_var"], "gr_cvar": rep["gr_cvar"]}
+
+    per_seed = {str(s): {k: v for k, v in one({"expert": rets["expert"], "gail": rets["gail"][s],
+                                               "rail": rets["rail"][s]}).items() if k != "expert"}
+                for s in sorted(rets["gail"])}
+    return {**one(pooled(rets)), "per_seed": per_seed}
 
 
 def markdown(env: str, t: dict, t_many: dict, n: int, many: int) -> str:
@@ -85,6 +101,14 @@ def markdown(env: str, t: dict, t_many: dict, n: int, many: int) -> str:
               "| episodes | GR-VaR | GR-CVaR |", "| --- | --- | --- |"]
     lines += [f"| {label} | {cell(tab['gr_var'])} | {cell(tab['gr_cvar'])} |"
               for label, tab in ((n, t), (many, t_many))]
+    lines += ["", f"Per seed ({many} episodes each; GAIL and RAIL of a seed share their episodes' "
+              "random numbers)", "",
+              "| seed | GAIL mean return | RAIL mean return | GAIL CVaR_0.9 | RAIL CVaR_0.9 | "
+              "GR-VaR % | GR-CVaR % |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for seed, r in t_many["per_seed"].items():
+        lines.append(f"| {seed} | {cell(r['gail']['mean_return'])} | "
+                     f"{cell(r['rail']['mean_return'])} | {cell(r['gail']['cvar'])} | "
+                     f"{cell(r['rail']['cvar'])} | {cell(r['gr_var'])} | {cell(r['gr_cvar'])} |")
     return "\n".join(lines) + "\n"
 
 
@@ -170,7 +194,7 @@ def main(argv: list[str]) -> int:
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
     (out / "table.md").write_text(markdown(env, t, t_many, n, many))
-    histogram(out / "histogram.png", rets_many)
+    histogram(out / "histogram.png", pooled(rets_many))
     training_curves(out / "training.png", work, ms)
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (table.json, table.md, histogram.png, training.png)")

@@ -3,7 +3,13 @@ max_seconds, the same command going on, and the table the issue specifies."""
 
 import importlib.util
 import json
+import shutil
 from pathlib import Path
+
+import numpy as np
+
+from rail_jax import sweep
+from rail_jax.demos import SHIPPED
 
 spec = importlib.util.spec_from_file_location(
     "reproduce", Path(__file__).parents[1] / "experiments" / "reproduce.py")
@@ -38,3 +44,14 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
     assert [json.loads(r)["iteration"] for r in rows] == [1, 2]
     for f in ("table.md", "histogram.png", "training.png"):
         assert (out / f).stat().st_size > 0
+    for tab in (t, t["episodes_8"]):
+        assert set(tab["per_seed"]) == {"0"}
+        assert {"gail", "rail", "gr_var", "gr_cvar"} == set(tab["per_seed"]["0"])
+    assert "Per seed" in (out / "table.md").read_text()
+
+    # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal episodes
+    cfg, ms = sweep.parse([f"resume={work}"])
+    shutil.rmtree(work / "member-01")
+    shutil.copytree(work / "member-00", work / "member-01")
+    rets = reproduce.returns(cfg, ms, work, 6, SHIPPED / "reacher")
+    np.testing.assert_array_equal(rets["gail"][0], rets["rail"][0])
