@@ -72,7 +72,7 @@ def table(rets: dict, alpha: float) -> dict:
     and RAIL against the same expert episodes."""
     def one(r):
         rep = evaluate.report({"expert": r["expert"], "gail": r["gail"], "run": r["rail"]},
-                              alpha=alpha)
+                              alpha=alpha, paired=("gail", "run"))
         rep["rail"] = rep.pop("run")
         keep = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
         t = {k: {m: v for m, v in rep[k].items() if m in keep} for k in ("expert", "gail", "rail")}

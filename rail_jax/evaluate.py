@@ -8,6 +8,7 @@ expert of the env, and of a GAIL run if given), scores them on the true return, 
 mean and std of the return, VaR_0.9 and CVaR_0.9 of the trajectory cost (−return), relative
 VaR/CVaR against the expert (eqs. 12–13) and, with gail=DIR, GR-VaR and GR-CVaR of the run over
 it (eqs. 14–15). Every figure has a 95% bootstrap interval (resampling each agent's episodes).
+All agents roll out on the same random numbers; the run and GAIL are resampled as pairs.
 """
 
 from __future__ import annotations
@@ -24,11 +25,9 @@ from rail_jax.config import ConfigError, parse_tool_args
 from rail_jax.demos import SHIPPED
 
 
-def replicates(returns: np.ndarray, alpha: float, n_boot: int, rng) -> dict:
-    """Point estimates (index 0) and n_boot bootstrap replicates of mean, VaR_α, CVaR_α."""
-    idx = np.concatenate([np.arange(len(returns))[None], rng.integers(0, len(returns),
-                                                                      (n_boot, len(returns)))])
-    sample = returns[idx]
+def replicates(returns: np.ndarray, alpha: float, idx: np.ndarray) -> dict:
+    """Point estimates (index 0) and bootstrap replicates (rows of idx) of mean, VaR_α, CVaR_α."""
+    sample = returns[np.concatenate([np.arange(len(returns))[None], idx])]
     var, cvar = metrics.var_cvar(-sample, alpha)
     return {"mean_return": sample.mean(1), "std_return": sample.std(1), "var": var, "cvar": cvar}
 
@@ -38,10 +37,21 @@ def _with_ci(x: np.ndarray) -> dict:
     return {"value": float(x[0]), "ci95": [float(lo), float(hi)]}
 
 
-def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000, seed: int = 0):
-    """Metrics for each agent's returns; relative risk needs 'expert', GR needs 'gail' and 'run'."""
+def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000, seed: int = 0,
+           paired: tuple[str, ...] = ()):
+    """Metrics for each agent's returns; relative risk needs 'expert', GR needs 'gail' and 'run'.
+    The agents named in `paired` rolled out on the same random numbers, episode i of one with
+    episode i of another, so their episodes are resampled together: GR's interval then holds
+    only the policies' difference (zero for two equal policies), not the episodes' luck."""
     rng = np.random.default_rng(seed)
-    reps = {name: replicates(r, alpha, n_boot, rng) for name, r in agents.items()}
+    group = {name: "paired" if name in paired else name for name in agents}
+    draws = {}
+    for name, r in agents.items():
+        if group[name] not in draws:
+            draws[group[name]] = rng.integers(0, len(r), (n_boot, len(r)))
+        elif draws[group[name]].shape[1] != len(r):
+            raise ValueError(f"paired agents need equal episode counts; {name} has {len(r)}")
+    reps = {name: replicates(r, alpha, draws[group[name]]) for name, r in agents.items()}
     out = {name: {k: _with_ci(v) for k, v in rep.items()} for name, rep in reps.items()}
     if "expert" in reps:
         for name in (n for n in reps if n != "expert"):
@@ -96,7 +106,7 @@ def main(argv: list[str]) -> int:
     returns = {name: policies.returns(agent, n, jax.random.PRNGKey(seed), mean_action)
                for name, agent in loaded.items()}
     alpha = run.config.alpha if run.config else 0.9
-    rep = report(returns, alpha=alpha, seed=seed)
+    rep = report(returns, alpha=alpha, seed=seed, paired=("gail", "run"))
     rep["config"] = {"env": run.env_name, "episodes": n, "mode": args["mode"], "alpha": alpha,
                      "seed": seed, "dirs": {k: v for k, v in dirs.items() if v is not None}}
     out = Path(args["out"] or Path(args["run"]) / f"evaluation-{args['mode']}-{n}.json")

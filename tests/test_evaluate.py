@@ -27,6 +27,19 @@ def test_report_point_estimates_and_intervals():
     assert "rel_var" not in rep["expert"]
 
 
+def test_paired_agents_are_resampled_together():
+    rng = np.random.default_rng(0)
+    agents = {"expert": rng.normal(-7, 2, 40), "gail": rng.normal(-15, 6, 40)}
+    agents["run"] = agents["gail"].copy()
+    paired = evaluate.report(agents, n_boot=300, paired=("gail", "run"))
+    alone = evaluate.report(agents, n_boot=300)
+    assert paired["gr_cvar"]["ci95"] == [0.0, 0.0] and paired["gr_var"]["ci95"] == [0.0, 0.0]
+    lo, hi = alone["gr_cvar"]["ci95"]
+    assert lo < 0 < hi
+    with pytest.raises(ValueError, match="equal episode counts"):
+        evaluate.report({**agents, "run": agents["gail"][:30]}, paired=("gail", "run"))
+
+
 def test_episode_returns_in_chunks_are_reproducible():
     agent = policies.load(EXPERT)
     key = jax.random.PRNGKey(3)
@@ -42,6 +55,7 @@ def test_cli_against_itself_gives_zero_relative_risk(tmp_path, capsys):
     assert evaluate.main(args) == 0
     rep = json.loads(out.read_text())
     assert rep["run"]["rel_var"]["value"] == 0 and rep["gr_cvar"]["value"] == 0
+    assert rep["gr_cvar"]["ci95"] == [0.0, 0.0]  # the same policy on the same random numbers
     assert rep["config"]["episodes"] == 20
     assert "gr_var" in capsys.readouterr().out
 
