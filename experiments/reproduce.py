@@ -84,7 +84,25 @@ def table(rets: dict, alpha: float) -> dict:
     return {**one(pooled(rets)), "per_seed": per_seed}
 
 
-def markdown(env: str, t: dict, t_many: dict, n: int, many: int) -> str:
+def cvar_activity(work: Path, ms) -> dict:
+    """Per RAIL seed, how much the CVaR term acted: the iterations whose policy weights
+    λ/(1−α)·(R − ν)⁺ were not all zero, the last of them, and the final ν and mean trajectory
+    cost R (the weights act only where R ≥ ν, so ν far below R's range, or above it, means
+    RAIL trained as GAIL)."""
+    out = {}
+    for i, m in enumerate(ms):
+        if m.lambda_cvar == 0.0:
+            continue
+        rows = [json.loads(x) for x in open(work / f"member-{i:02d}" / "metrics.jsonl")]
+        active = [r["iteration"] for r in rows if r["train/cvar_weight_mean"] > 0]
+        out[str(m.seed)] = {"active_iterations": len(active),
+                            "last_active": active[-1] if active else None,
+                            "nu_final": rows[-1]["train/nu"],
+                            "trajectory_cost_final": rows[-1]["train/gail_cost_mean"]}
+    return out
+
+
+def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict) -> str:
     def cell(x):
         return f"{x['value']:.2f} [{x['ci95'][0]:.2f}, {x['ci95'][1]:.2f}]"
 
@@ -109,6 +127,13 @@ def markdown(env: str, t: dict, t_many: dict, n: int, many: int) -> str:
         lines.append(f"| {seed} | {cell(r['gail']['mean_return'])} | "
                      f"{cell(r['rail']['mean_return'])} | {cell(r['gail']['cvar'])} | "
                      f"{cell(r['rail']['cvar'])} | {cell(r['gr_var'])} | {cell(r['gr_cvar'])} |")
+    lines += ["", "RAIL's CVaR term per seed (iterations with non-zero policy weights, the last "
+              "of them, final ν and mean trajectory cost R)", "",
+              "| seed | active iterations | last active | final ν | final R |",
+              "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {seed} | {a['active_iterations']} | {a['last_active'] or '–'} | "
+              f"{a['nu_final']:.2f} | {a['trajectory_cost_final']:.2f} |"
+              for seed, a in activity.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -184,8 +209,10 @@ def main(argv: list[str]) -> int:
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
     rets, rets_many = (returns(cfg, ms, work, k, expert_dir) for k in (n, many))
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
+    activity = cvar_activity(work, ms)
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
-              f"episodes_{many}": t_many, "lambda_cvar": cfg.lambda_cvar,
+              f"episodes_{many}": t_many, "cvar_activity": activity,
+              "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "num_envs": cfg.num_envs,
               "expert_trajectories": cfg.expert_trajectories, "expert_dir": os.path.relpath(expert_dir),
               "train_seconds": last["train/wall_s"],
@@ -193,7 +220,7 @@ def main(argv: list[str]) -> int:
               **provenance.record(command),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
-    (out / "table.md").write_text(markdown(env, t, t_many, n, many))
+    (out / "table.md").write_text(markdown(env, t, t_many, n, many, activity))
     histogram(out / "histogram.png", pooled(rets_many))
     training_curves(out / "training.png", work, ms)
     print((out / "table.md").read_text())

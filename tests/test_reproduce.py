@@ -48,6 +48,11 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
         assert set(tab["per_seed"]) == {"0"}
         assert {"gail", "rail", "gr_var", "gr_cvar"} == set(tab["per_seed"]["0"])
     assert "Per seed" in (out / "table.md").read_text()
+    act = t["cvar_activity"]["0"]  # RAIL's only; ν starts at 0 above every R ≤ 0: no weights yet
+    assert act["active_iterations"] == 0 and act["last_active"] is None
+    last = json.loads(rows[-1])
+    assert act["nu_final"] == last["train/nu"] < 0
+    assert act["trajectory_cost_final"] == last["train/gail_cost_mean"]
 
     # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal episodes
     cfg, ms = sweep.parse([f"resume={work}"])
@@ -55,3 +60,19 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
     shutil.copytree(work / "member-00", work / "member-01")
     rets = reproduce.returns(cfg, ms, work, 6, SHIPPED / "reacher")
     np.testing.assert_array_equal(rets["gail"][0], rets["rail"][0])
+
+
+def test_cvar_activity_counts_iterations_with_weights(tmp_path):
+    member = type("Member", (), {})
+    ms = []
+    for i, (lam, weights) in enumerate(((0.0, [1.0, 1.0, 1.0]), (0.5, [0.0, 2.0, 0.0, 3.0, 0.0]))):
+        m = member()
+        m.lambda_cvar, m.seed = lam, 7
+        ms.append(m)
+        (tmp_path / f"member-{i:02d}").mkdir()
+        rows = [{"iteration": k + 1, "train/cvar_weight_mean": w, "train/nu": -k,
+                 "train/gail_cost_mean": -10.0 * k} for k, w in enumerate(weights)]
+        (tmp_path / f"member-{i:02d}" / "metrics.jsonl").write_text(
+            "".join(json.dumps(r) + "\n" for r in rows))
+    assert reproduce.cvar_activity(tmp_path, ms) == {"7": {
+        "active_iterations": 2, "last_active": 4, "nu_final": -4, "trajectory_cost_final": -40.0}}
