@@ -25,8 +25,10 @@ from rail_jax.demos import SHIPPED
 # What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)
 # with its published settings (rail_jax.ppo.PUBLISHED): the quality bar of an expert.
 REFERENCE = {
-    "reacher": {"return": -6.0, "source": "brax PPO on this project's Reacher, 2-core CPU "
-                                          "(developers' guide); rail_jax.expert trains that run"},
+    "reacher": {"return": -4.87, "env_steps": 6_144_000, "of_env_steps": 50_000_000,
+                "source": "rail_jax.expert (brax PPO, published settings) on this 2-core CPU, "
+                          "stopped at 6.1M of its 50M steps, so a lower bound on the full run's "
+                          "figure (experiments/results/reacher-ppo-cpu.json)"},
 }
 
 
