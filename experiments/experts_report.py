@@ -25,10 +25,11 @@ from rail_jax.demos import SHIPPED
 # What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)
 # with its published settings (rail_jax.ppo.PUBLISHED): the quality bar of an expert.
 REFERENCE = {
-    "reacher": {"return": -4.87, "env_steps": 6_144_000, "of_env_steps": 50_000_000,
+    "reacher": {"return": -3.99, "env_steps": 13_516_800, "of_env_steps": 50_000_000,
                 "source": "rail_jax.expert (brax PPO, published settings) on this 2-core CPU, "
-                          "stopped at 6.1M of its 50M steps, so a lower bound on the full run's "
-                          "figure (experiments/results/reacher-ppo-cpu.json)"},
+                          "stopped at 13.5M of its 50M steps, so a lower bound on the full run's "
+                          "figure (experiments/results/reacher-ppo-cpu.json); the shipped expert "
+                          "is that run's last checkpoint"},
 }
 
 

@@ -46,7 +46,7 @@ def test_episode_returns_in_chunks_are_reproducible():
     a = policies.returns(agent, 10, key, False, chunk=4)
     b = policies.returns(agent, 10, key, False, chunk=4)
     assert a.shape == (10,) and np.array_equal(a, b)
-    assert -20 < a.mean() < -3  # the shipped expert's return is about -7
+    assert -20 < a.mean() < -3  # the shipped expert's return is about -4
 
 
 def test_cli_against_itself_gives_zero_relative_risk(tmp_path, capsys):
