@@ -72,7 +72,8 @@ def test_rollout_masks_after_termination(hopper):
 
 def test_disc_cvar_none_leaves_the_discriminator_to_gail(reacher, reacher_demos):
     d = reacher_demos[0]
-    cfg = dataclasses.replace(TINY, lambda_cvar=5.0, disc_cvar_grad="none", nu_init=None)
+    # ν below every R ≤ 0, so every trajectory carries a policy weight whatever D learns
+    cfg = dataclasses.replace(TINY, lambda_cvar=5.0, disc_cvar_grad="none", nu_init=-1e3)
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(2))
     a, _ = _step(cfg, reacher, d)(s0)
     b, _ = _step(cfg, reacher, d, with_cvar=False)(s0)
