@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from rail_jax import envs, learner, policies, ppo, provenance, sweep
 from rail_jax.config import Config, ConfigError, parse_tool_args
@@ -102,15 +103,17 @@ def phase_seconds(cfg: Config, env, expert, iterations: int) -> dict:
     return totals
 
 
-def ppo_steps_per_s(env_name: str, num_envs: int, train_steps: int = 1, **overrides) -> float:
-    """brax PPO's own training steps/s (its `training/sps`) of the second of two epochs of
-    `train_steps` training steps each: the first one compiles."""
+def ppo_steps_per_s(env_name: str, num_envs: int, train_steps: int = 1, epochs: int = 4,
+                    **overrides) -> float:
+    """brax PPO's own training steps/s (its `training/sps`), the median over epochs 2 to
+    `epochs` of `train_steps` training steps each: the first one compiles."""
     s = ppo.settings(env_name, num_envs=num_envs, **overrides)
     sps = []
-    ppo.train(env_name, num_timesteps=2 * train_steps * ppo.steps_per_iteration(s), num_evals=3,
-              run_evals=False, progress_fn=lambda step, m: sps.append(float(m["training/sps"])),
+    ppo.train(env_name, num_timesteps=epochs * train_steps * ppo.steps_per_iteration(s),
+              num_evals=epochs + 1, run_evals=False,
+              progress_fn=lambda step, m: sps.append(float(m["training/sps"])),
               **{**overrides, "num_envs": num_envs})
-    return sps[-1]
+    return float(np.median(sps[1:]))
 
 
 def stand_in_demos(cfg: Config, env) -> learner.Demos:

@@ -47,8 +47,12 @@ PUBLISHED = {
 
 def device_put_replicated(x, devices):
     """x with a leading axis of len(devices), one copy on each device (the removed jax API)."""
-    mesh = Mesh(np.asarray(devices), ("devices",))
-    sharding = NamedSharding(mesh, PartitionSpec("devices"))
+    # The mesh axis carries brax's pmap axis name ('i' in all its trainers): jax keys a pmapped
+    # function's compilation on the mesh of its inputs, so an epoch fed these arrays first and its
+    # own outputs (mesh 'i') after would compile twice; the second compile once passed for brax's
+    # steady-state speed in the benchmark.
+    mesh = Mesh(np.asarray(devices), ("i",))
+    sharding = NamedSharding(mesh, PartitionSpec("i"))
 
     def put(a):
         a = jnp.asarray(a)

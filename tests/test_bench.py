@@ -1,6 +1,7 @@
 """The benchmark's pieces on a tiny batch: the record it writes, and brax's PPO through the shim."""
 
 import json
+import logging
 
 import jax
 import numpy as np
@@ -14,6 +15,25 @@ def test_device_put_replicated_gives_one_copy_per_device():
     n = len(jax.local_devices())
     assert y["a"].shape == (n, 3) and y["b"].shape == (n,)
     np.testing.assert_array_equal(np.asarray(y["a"])[0], x["a"])
+
+
+def test_a_pmapped_step_fed_the_shim_then_itself_compiles_once():
+    """brax's epochs take device_put_replicated's arrays first and their own outputs after; with
+    a mesh unlike pmap's, the second epoch compiled again and was timed as brax's speed."""
+    records = []
+    handler = logging.Handler()
+    handler.emit = lambda r: records.append(r.getMessage())
+    step = jax.pmap(lambda a: a + 1, axis_name="i")
+    x = ppo.device_put_replicated(np.arange(3.0), jax.local_devices())
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
+    try:
+        with jax.log_compiles():
+            for _ in range(3):
+                x = step(x)
+    finally:
+        logger.removeHandler(handler)
+    assert sum(m.startswith("Finished XLA compilation of jit(_fun)") for m in records) == 1
 
 
 def test_brax_ppo_trains_through_the_shim():
