@@ -25,11 +25,13 @@ from rail_jax.demos import SHIPPED
 # What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)
 # with its published settings (rail_jax.ppo.PUBLISHED): the quality bar of an expert.
 REFERENCE = {
-    "reacher": {"return": -3.99, "env_steps": 13_516_800, "of_env_steps": 50_000_000,
-                "source": "rail_jax.expert (brax PPO, published settings) on this 2-core CPU, "
-                          "stopped at 13.5M of its 50M steps, so a lower bound on the full run's "
-                          "figure (experiments/results/reacher-ppo-cpu.json); the shipped expert "
-                          "is that run's last checkpoint"},
+    "reacher": {"return": -3.89, "env_steps": 53_657_600, "of_env_steps": 50_000_000,
+                "best_return": -3.72, "final_return": -10.05,
+                "source": "rail_jax.expert (brax PPO, published settings), the full run on an "
+                          "H200 (experiments/results/reacher-ppo-gpu.json): the mean of its 27 "
+                          "evals from 18.4M to 39.7M steps, where it held, before it collapsed at "
+                          "40.6M to end at -10.05; the stricter of the run's figures that a "
+                          "maximum over noisy evals does not bias upwards"},
 }
 
 

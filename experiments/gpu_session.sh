@@ -8,7 +8,7 @@
 # and the comma-separated PARTS add brax's PPO (ppo), the phase split (phases) and the
 # 16-member sweep (sweep). EXPERTS train (or resume, where runs/expert-ENV was carried in)
 # `rail_jax.expert` in the time left, shared evenly; each ends as $OUT/expert-ENV.tgz holding its
-# last checkpoint, expert.json and metrics, so the next call can carry runs/ and go on.
+# last checkpoint (and its best evaluation's), expert.json and metrics, so the next call can carry runs/ and go on.
 # REPRODUCE runs experiments/reproduce.py with those arguments in the time left (max_seconds set
 # to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
 # and, once it has finished, its results.
@@ -46,8 +46,13 @@ for env in "$@"; do
     timeout "$share" python3 -m rail_jax.expert env="$env" out=runs/expert-"$env" num_evals=50 \
         max_seconds=$((share - 75))
     d=runs/expert-$env
-    keep=$(ls -d "$d"/checkpoints/[0-9]*[0-9] 2>/dev/null | sort | tail -1)
-    tar czf "$OUT/expert-$env.tgz" $(find "$d" -maxdepth 1 -type f) ${keep:+"$keep"}
+    last=$(ls -d "$d"/checkpoints/[0-9]*[0-9] 2>/dev/null | sort | tail -1)
+    # the best evaluation's checkpoint too: brax's PPO can collapse late (Reacher did at 40.6M)
+    best=$(python3 -c "import json,sys; r=[json.loads(l) for l in open(sys.argv[1])]; \
+print('%s/checkpoints/%012d' % (sys.argv[2], max(r, key=lambda x: x['eval/episode_reward'])['env_steps']) if r else '')" \
+        "$d/metrics.jsonl" "$d" 2>/dev/null)
+    [[ -n $best && -d $best && $best != "$last" ]] || best=
+    tar czf "$OUT/expert-$env.tgz" $(find "$d" -maxdepth 1 -type f) ${last:+"$last"} ${best:+"$best"}
 done
 if [[ -n ${REPRODUCE:-} ]]; then
     env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$REPRODUCE")
