@@ -2,8 +2,11 @@
 mean-action rollouts (mean, std, and VaR_0.9 / CVaR_0.9 of the trajectory cost −return), how
 long it trained (env steps, wall seconds, card, commit, command) and the reference it must reach.
 
-    python experiments/experts_report.py [envs=reacher,hopper,...] [episodes=50] [seed=0]
-        [out=experiments/results/experts.json]
+    python experiments/experts_report.py [envs=reacher,hopper,...] [episodes=50] [many=2048]
+        [seed=0] [out=experiments/results/experts.json]
+
+Whether an expert meets its reference is judged on `many` rollouts of each mode: from 50, the
+standard error of Reacher's mean return (about 0.2) is four times the gap being judged.
 
 An env's entry is replaced, the others kept, so experts trained in different sessions gather in
 one file.
@@ -55,32 +58,39 @@ def training(expert_dir: Path) -> dict:
             "segments": origin if isinstance(origin, list) else [origin]}
 
 
-def entry(env_name: str, episodes: int, seed: int) -> dict:
+def entry(env_name: str, episodes: int, many: int, seed: int) -> dict:
     expert_dir = SHIPPED / env_name
     agent = policies.load(expert_dir)
     key = jax.random.PRNGKey(seed)
+    modes = ("stochastic", "mean")
     stats = {mode: rollout_stats(policies.returns(agent, episodes, key, mode == "mean"))
-             for mode in ("stochastic", "mean")}
+             for mode in modes}
+    large = {mode: np.asarray(policies.returns(agent, many, jax.random.fold_in(key, 1),
+                                               mode == "mean")) for mode in modes}
+    large = {"episodes": many, **{mode: {"mean_return": float(r.mean()),
+                                         "standard_error": float(r.std() / np.sqrt(many))}
+                                  for mode, r in large.items()}}
     ref = REFERENCE.get(env_name)
-    return {**stats, "training": training(expert_dir), "reference": ref,
+    return {**stats, "many": large, "training": training(expert_dir), "reference": ref,
             "meets_reference": None if ref is None else
-            max(stats["stochastic"]["mean_return"], stats["mean"]["mean_return"]) >= ref["return"],
+            max(large[m]["mean_return"] for m in modes) >= ref["return"],
             "evaluated": provenance.record("python experiments/experts_report.py")}
 
 
 def main(argv: list[str]) -> int:
-    a = parse_tool_args(argv, dict(envs=None, episodes="50", seed="0",
+    a = parse_tool_args(argv, dict(envs=None, episodes="50", many="2048", seed="0",
                                    out="experiments/results/experts.json"))
     names = a["envs"].split(",") if a["envs"] else [
         n for n in envs.TASKS if (SHIPPED / n).is_dir()]
     out = Path(a["out"])
     result = json.loads(out.read_text()) if out.is_file() else {}
     for name in names:
-        result[name] = entry(name, int(a["episodes"]), int(a["seed"]))
+        result[name] = entry(name, int(a["episodes"]), int(a["many"]), int(a["seed"]))
         s, m = result[name]["stochastic"], result[name]["mean"]
         print(f"{name}: stochastic {s['mean_return']:.2f} ± {s['std_return']:.2f}, "
               f"mean action {m['mean_return']:.2f} ± {m['std_return']:.2f}, "
-              f"reference {result[name]['reference']}")
+              f"{a['many']} rollouts {result[name]['many']}, "
+              f"meets reference: {result[name]['meets_reference']}")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(dict(sorted(result.items())), indent=2))
     print(f"wrote {out}")
