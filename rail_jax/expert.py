@@ -31,6 +31,12 @@ def _checkpoints(out: Path) -> list[Path]:
     return sorted((out / "checkpoints").glob("[0-9]" * 12))
 
 
+def resume_step(meta: dict, checkpoints: list[Path]) -> int:
+    """The env step training resumes from: the last checkpoint's. brax saves a checkpoint before
+    it evaluates, so a command killed in that evaluation leaves expert.json a checkpoint behind."""
+    return max([meta["env_steps"]] + [int(c.name) for c in checkpoints])
+
+
 def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | None = None,
           num_evals: int = 20, command: str = "rail_jax.expert.train", **overrides) -> dict:
     """Trains (or resumes) an expert in `out`; returns expert.json's contents."""
@@ -45,8 +51,9 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
         "settings": ppo.settings(env_name, **overrides), "env_steps": 0, "seconds": 0.0}
     if meta["env"] != env_name:
         raise ConfigError(f"out: {out} holds an expert for {meta['env']}, not {env_name}")
-    s = meta["settings"]
-    left = s["num_timesteps"] - meta["env_steps"]
+    s, last = meta["settings"], _checkpoints(out)
+    done = meta["env_steps"] = resume_step(meta, last)
+    left = s["num_timesteps"] - done
     if left <= 0:
         return meta
     env = envs.make(env_name)
@@ -54,10 +61,10 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
                                            action_size=env.action_size,
                                            normalize_observations=True,
                                            network_factory=ppo_networks.make_ppo_networks)
-    done, t0, log = meta["env_steps"], time.time(), open(out / "metrics.jsonl", "a")
+    t0, log = time.time(), open(out / "metrics.jsonl", "a")
     segment = {**provenance.record(command), "env_steps_from": done, "env_steps_to": done}
     meta.setdefault("segments", []).append(segment)
-    last, seconds0 = _checkpoints(out), meta["seconds"]
+    seconds0 = meta["seconds"]
 
     def save(step, make_policy, params):
         if step:

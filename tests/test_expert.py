@@ -46,6 +46,14 @@ def test_training_writes_checkpoints_and_resumes(ppo_expert, tmp_path):
         expert.train("hopper", out)
 
 
+def test_resume_starts_from_a_checkpoint_saved_after_the_last_logged_step(tmp_path):
+    meta = {"env_steps": 38_993_920}
+    ckpts = [tmp_path / f"{n:012d}" for n in (36_372_480, 39_649_280)]
+    assert expert.resume_step(meta, ckpts) == 39_649_280
+    assert expert.resume_step(meta, ckpts[:1]) == 38_993_920
+    assert expert.resume_step(meta, []) == 38_993_920
+
+
 def test_demos_from_a_ppo_expert_are_deterministic(ppo_expert, tmp_path):
     out, _ = ppo_expert
     agent = policies.load(out)
