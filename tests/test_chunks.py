@@ -84,8 +84,11 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
         # ν₀ is one of the R's; off the tie, rounding cannot move that R across ν.
         s1 = s1.replace(nu=s1.nu - 0.01)
         (da, _, _, ma), (db, _, _, mb) = d1.discriminator(s1, ep1), d5.discriminator(s1, ep1)
+        # Adam divides by √v, so a weight whose gradient is near zero and rounds differently
+        # moves by a visible fraction of disc_lr = 0.01 (seen: 2.5e-5 on 1 of 10,000 weights);
+        # a slicing error would move many weights by about disc_lr.
         for x, y in zip(jax.tree.leaves(da.disc), jax.tree.leaves(db.disc), strict=True):
-            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-4)
         np.testing.assert_allclose(ma["train/disc_loss"], mb["train/disc_loss"], rtol=1e-5)
         off = d1.discriminator(s1.replace(hp=s1.hp.replace(lambda_cvar=jax.numpy.float32(0))),
                                ep1)[0]
