@@ -9,6 +9,8 @@
 # 16-member sweep (sweep). EXPERTS train (or resume, where runs/expert-ENV was carried in)
 # `rail_jax.expert` in the time left, shared evenly; each ends as $OUT/expert-ENV.tgz holding its
 # last checkpoint (and its best evaluation's), expert.json and metrics, so the next call can carry runs/ and go on.
+# EVALS (default 50) is brax's number of evaluations over what is left of the run: HalfCheetah's
+# (128 episodes of 1,000 steps, about 6 s on an H100) cost twice its training at 50 over 11M steps.
 # REPRODUCE runs experiments/reproduce.py with those arguments in the time left (max_seconds set
 # to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
 # and, once it has finished, its results.
@@ -40,10 +42,10 @@ for env in "$@"; do
     share=$(( ($(left) - 30) / n ))
     n=$((n - 1))
     ((share > 90)) || { echo "skip expert $env: ${share}s left"; continue; }
-    # 50 evaluations (checkpoints) over what is left: one every 1-2M steps, so the command
-    # stops soon after max_seconds.
+    # EVALS evaluations (checkpoints) over what is left: with 50, one every 1-2M steps, so the
+    # command stops soon after max_seconds.
     echo "== expert $env (max_seconds $((share - 75)), limit ${share}s)"
-    timeout "$share" python3 -m rail_jax.expert env="$env" out=runs/expert-"$env" num_evals=50 \
+    timeout "$share" python3 -m rail_jax.expert env="$env" out=runs/expert-"$env" num_evals="${EVALS:-50}" \
         max_seconds=$((share - 75))
     d=runs/expert-$env
     last=$(ls -d "$d"/checkpoints/[0-9]*[0-9] 2>/dev/null | sort | tail -1)
