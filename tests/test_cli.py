@@ -26,7 +26,7 @@ def test_help_lists_every_key(capsys):
     (["num_envs=0"], "num_envs: must be >= 1"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
-    (["env=halfcheetah"], "expert: no demonstrations shipped for halfcheetah"),
+    (["env=humanoid"], "expert: no demonstrations shipped for humanoid"),
     (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected bool"),
 ])
 def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
