@@ -1,3 +1,28 @@
 """rail_jax: Risk-Averse Imitation Learning (Santara et al.) on Brax/MJX, end to end in JAX."""
 
+import os
+from importlib import metadata
+
 __version__ = "0.1.0"
+
+_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
+
+
+def xla_flags(flags: str, jaxlib_version: str) -> str:
+    """XLA_FLAGS with XLA:CPU's concurrency-optimized scheduler off under jaxlib < 0.11.
+
+    jaxlib 0.10's CPU LAPACK kernels (the batched Cholesky that MJX's solver calls) split a batch
+    over XLA's intra-op thread pool and block their worker until every piece is done. When two
+    of them run side by side, on a 2-core machine they hold both workers and wait on each other
+    for ever: MJX HalfCheetah at 2,048 envs hung within a minute, every time. That scheduler is
+    what puts them side by side; with it off, the same rollouts finish. jaxlib 0.11 runs those
+    kernels inline. A flag the user set stays as set.
+    """
+    major, minor = (int(p) for p in jaxlib_version.split(".")[:2])
+    if (major, minor) >= (0, 11) or _SCHEDULER_FLAG in flags:
+        return flags
+    return f"{flags} {_SCHEDULER_FLAG}=false".strip()
+
+
+# before jax starts its backends, which read XLA_FLAGS once
+os.environ["XLA_FLAGS"] = xla_flags(os.environ.get("XLA_FLAGS", ""), metadata.version("jaxlib"))

@@ -1,5 +1,9 @@
+import os
+from importlib import metadata
+
 import pytest
 
+import rail_jax
 from rail_jax import envs
 
 
@@ -20,3 +24,15 @@ def test_table1_presets():
         "walker2d": (500, 25, 0.25), "humanoid": (1500, 240, 0.75)}
     assert envs.TASKS["reacher"].episode_length == 50
     assert all(t.episode_length == 1000 for n, t in envs.TASKS.items() if n != "reacher")
+
+
+def test_xla_flags_turn_the_cpu_scheduler_off_only_under_jaxlib_0_10():
+    off = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+    assert rail_jax.xla_flags("", "0.10.2") == off
+    assert rail_jax.xla_flags("--xla_dump_to=/tmp/x", "0.10.2") == f"--xla_dump_to=/tmp/x {off}"
+    assert rail_jax.xla_flags("", "0.11.2") == ""
+    mine = "--xla_cpu_enable_concurrency_optimized_scheduler=true"
+    assert rail_jax.xla_flags(mine, "0.10.2") == mine
+    # importing rail_jax, before jax started its backend, applied it to this process
+    if rail_jax.xla_flags("", metadata.version("jaxlib")):
+        assert "--xla_cpu_enable_concurrency_optimized_scheduler=" in os.environ["XLA_FLAGS"]
