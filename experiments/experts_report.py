@@ -41,6 +41,19 @@ REFERENCE = {
                               "five commands (two on an H200, three on an H100): its final "
                               "evaluation at 50.5M steps, the stricter of it and the mean of its "
                               "7 evaluations from 44.6M on (3,865)"},
+    "hopper": {"return": 3309.4, "env_steps": 102_727_680, "of_env_steps": 100_000_000,
+               "best_return": 3336.5, "plateau_return": 3205.6,
+               "source": "rail_jax.expert (brax PPO, published settings), the full run in one "
+                         "command on an H100 (experiments/results/hopper-ppo-gpu.json): its final "
+                         "evaluation at 102.7M steps, the stricter of it and the mean of its last "
+                         "7 evaluations, from 70.3M on (3,206)"},
+    "walker2d": {"return": 3472.0, "env_steps": 100_352_000, "of_env_steps": 100_000_000,
+                 "best_return": 3646.8, "plateau_return": 3541.8,
+                 "source": "rail_jax.expert (brax PPO, published settings), one run resumed over "
+                           "three commands on an H100 (experiments/experts/walker2d/): its final "
+                           "evaluation at 100.4M steps, the stricter of it and the mean of its last "
+                           "3 evaluations, from 89.3M on (3,542; the return was still rising "
+                           "until then)"},
 }
 
 
