@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from rail_jax import train
+from rail_jax import demos, train
 
 
 def test_help_lists_every_key(capsys):
@@ -26,7 +26,6 @@ def test_help_lists_every_key(capsys):
     (["num_envs=0"], "num_envs: must be >= 1"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
-    (["env=humanoid"], "expert: no demonstrations shipped for humanoid"),
     (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected bool"),
 ])
 def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
@@ -35,6 +34,14 @@ def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and key in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_env_without_shipped_demonstrations(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(demos, "SHIPPED", tmp_path / "experts")
+    assert train.main(["env=hopper", f"out={tmp_path / 'run'}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: expert: no demonstrations shipped for hopper; pass expert=")
+    assert not (tmp_path / "run").exists()
 
 
 def test_unreadable_expert_file(tmp_path, capsys):
