@@ -54,6 +54,13 @@ REFERENCE = {
                            "evaluation at 100.4M steps, the stricter of it and the mean of its last "
                            "3 evaluations, from 89.3M on (3,542; the return was still rising "
                            "until then)"},
+    "humanoid": {"return": 8464.4, "env_steps": 55_050_240, "of_env_steps": 50_000_000,
+                 "best_return": 8470.5, "plateau_return": 8429.8,
+                 "source": "rail_jax.expert (brax PPO, published settings), the full run in one "
+                           "command on an H100 (experiments/experts/humanoid/): its final "
+                           "evaluation at 55.1M steps, the stricter of it and the mean of its last "
+                           "3 evaluations, from 50.5M on (8,430; the return was still rising "
+                           "until then)"},
 }
 
 

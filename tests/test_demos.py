@@ -76,3 +76,24 @@ def test_every_shipped_npz_matches_its_env(name):
     assert d.act.shape[1:] == (task.episode_length, env.action_size)
     assert d.obs.shape[0] >= task.expert_trajectories
     assert meta["env"] == name
+
+
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in demos.SHIPPED.glob("*/demos.json")))
+def test_every_shipped_recipe_can_regenerate_for_its_env(name):
+    """A recipe ships instead of demos.npz; sampling its n episodes (Humanoid: 240 × 1000 steps)
+    is too slow for CPU tests, so check what it needs: a valid recipe of at least Table 1's
+    number and an expert whose parameters act in the env."""
+    import jax
+
+    from rail_jax import policies
+
+    expert_dir = demos.SHIPPED / name
+    recipe = json.loads((expert_dir / "demos.json").read_text())
+    assert recipe["n"] >= envs.task(name).expert_trajectories and recipe["mode"] in ("stochastic", "mean")
+    assert not (expert_dir / "demos.npz").exists()  # shipped_path prefers an npz over the recipe
+    assert len(list((expert_dir / "checkpoints").glob("*"))) == 1  # the fingerprint hashes the last
+    agent = policies.load(expert_dir)
+    env = envs.make(name)
+    obs = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs[None]
+    act, _, _ = agent.act(False)(obs, jax.random.PRNGKey(1))
+    assert act.shape == (1, env.action_size) and np.isfinite(act).all()
