@@ -11,7 +11,7 @@
 # last checkpoint (and its best evaluation's), expert.json and metrics, so the next call can carry runs/ and go on.
 # EVALS (default 50) is brax's number of evaluations over what is left of the run: HalfCheetah's
 # (128 episodes of 1,000 steps, about 6 s on an H100) cost twice its training at 50 over 11M steps.
-# REPRODUCE runs experiments/reproduce.py with those arguments in the time left (max_seconds set
+# REPRODUCE runs experiments/reproduce.py with those arguments (';' between runs) in the time left (max_seconds set
 # to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
 # and, once it has finished, its results.
 # Needs: the wheels in .whl (see README, GPU), COMMIT set to the commit that was sent.
@@ -56,12 +56,16 @@ print('%s/checkpoints/%012d' % (sys.argv[2], max(r, key=lambda x: x['eval/episod
     [[ -n $best && -d $best && $best != "$last" ]] || best=
     tar czf "$OUT/expert-$env.tgz" $(find "$d" -maxdepth 1 -type f) ${last:+"$last"} ${best:+"$best"}
 done
-if [[ -n ${REPRODUCE:-} ]]; then
-    env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$REPRODUCE")
+# REPRODUCE may hold several runs separated by ';', taken in turn, each in the time left
+IFS=';' read -ra runs <<<"${REPRODUCE:-}"
+for run in "${runs[@]}"; do
+    [[ -n ${run// /} ]] || continue
+    env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$run")
     t=$(( $(left) - 20 ))
+    ((t > 200)) || { echo "skip reproduce $run: ${t}s left"; continue; }
     # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the rest
-    echo "== reproduce $REPRODUCE (max_seconds $((t - 150)), limit ${t}s)"
-    timeout "$t" python3 experiments/reproduce.py $REPRODUCE max_seconds=$((t - 150))
+    echo "== reproduce $run (max_seconds $((t - 150)), limit ${t}s)"
+    timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - 150))
     tar czf "$OUT/reproduce-$env.tgz" runs/reproduce-"$env" $(ls -d experiments/results/"$env" 2>/dev/null)
-fi
+done
 echo "== done in $(( $(date +%s) - start ))s"
