@@ -7,10 +7,11 @@ evaluation roll both out the same way.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,14 +25,20 @@ from rail_jax.rollout import rollout
 class Agent(NamedTuple):
     env_name: str
     env: object
-    # act(deterministic) -> act_fn(obs [B, Do], key) -> (action, mean, log_std)
+    params: Any  # what act reads; passed traced, so one compiled rollout serves every agent of an arch
+    # act(params, deterministic) -> act_fn(obs [B, Do], key) -> (action, mean, log_std)
     act: Callable
     config: Config | None  # the run's config, for rail_jax.train runs
+    arch: tuple  # agents with equal arch have interchangeable act functions
+
+    def act_fn(self, deterministic: bool) -> Callable:
+        return self.act(self.params, deterministic)
 
 
 def of_state(cfg: Config, env, state) -> Agent:
     nets = learner.make_nets(cfg, env)
-    return Agent(cfg.env, env, lambda det: learner.make_act_fn(nets, state, det), cfg)
+    return Agent(cfg.env, env, state, lambda st, det: learner.make_act_fn(nets, st, det), cfg,
+                 ("rail_jax", cfg.env, cfg.hidden, cfg.policy_std))
 
 
 def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
@@ -47,10 +54,9 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
     env = envs.make(meta["env"])
     net = ppo_networks.make_ppo_networks(env.observation_size, env.action_size,
                                          preprocess_observations_fn=running_statistics.normalize)
-    params = ppo_checkpoint.load(last[-1])
     make_policy = ppo_networks.make_inference_fn(net)
 
-    def act(deterministic):
+    def act(params, deterministic):
         policy = make_policy(params, deterministic=deterministic)
 
         def act_fn(obs, key):
@@ -60,7 +66,8 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
 
         return act_fn
 
-    return Agent(meta["env"], env, act, None)
+    return Agent(meta["env"], env, ppo_checkpoint.load(last[-1]), act, None,
+                 ("brax_ppo", meta["env"]))
 
 
 def load(run_dir: str | Path) -> Agent:
@@ -79,16 +86,32 @@ def load(run_dir: str | Path) -> Agent:
     return of_state(cfg, env, state)
 
 
-def _rollout_fn(agent: Agent, n: int, deterministic: bool, select=lambda ep: ep):
-    length = envs.task(agent.env_name).episode_length
-    act = agent.act(deterministic)
-    return jax.jit(lambda k: select(rollout(agent.env, act, k, n, length, True)))
+_ROLLOUTS: dict = {}
 
 
-def returns(agent: Agent, n: int, key: jax.Array, deterministic: bool, chunk: int = 1024):
-    """True returns of n episodes, rolled out `chunk` at a time to bound memory."""
+def _rollout_fn(agent: Agent, n: int, deterministic: bool, returns_only: bool = False):
+    """rollout(params, key) for the agent's arch, compiled once per (arch, n, mode) and kept:
+    evaluating the members of a sweep and their expert, each twice, otherwise compiled a
+    1,000-step MJX rollout fourteen times (over 400 s for Hopper on an H100)."""
+    spec = (agent.arch, n, deterministic, returns_only)
+    if spec not in _ROLLOUTS:
+        length = envs.task(agent.env_name).episode_length
+        env, act = agent.env, agent.act
+
+        def run(params, key):
+            ep = rollout(env, act(params, deterministic), key, n, length, True)
+            return ep.returns if returns_only else ep
+
+        _ROLLOUTS[spec] = jax.jit(run)
+    return functools.partial(_ROLLOUTS[spec], agent.params)
+
+
+def returns(agent: Agent, n: int, key: jax.Array, deterministic: bool, chunk: int | None = None):
+    """True returns of n episodes, rolled out `chunk` at a time to bound memory (by default
+    4,096 on a GPU, which 1,024 envs leave half idle, and 1,024 elsewhere)."""
+    chunk = chunk or (4096 if jax.default_backend() == "gpu" else 1024)
     size = min(n, chunk)
-    run = _rollout_fn(agent, size, deterministic, lambda ep: ep.returns)
+    run = _rollout_fn(agent, size, deterministic, returns_only=True)
     keys = jax.random.split(key, -(-n // size))
     return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
 

@@ -95,5 +95,5 @@ def test_every_shipped_recipe_can_regenerate_for_its_env(name):
     agent = policies.load(expert_dir)
     env = envs.make(name)
     obs = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs[None]
-    act, _, _ = agent.act(False)(obs, jax.random.PRNGKey(1))
+    act, _, _ = agent.act_fn(False)(obs, jax.random.PRNGKey(1))
     assert act.shape == (1, env.action_size) and np.isfinite(act).all()

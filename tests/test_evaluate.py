@@ -1,6 +1,7 @@
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -47,6 +48,20 @@ def test_episode_returns_in_chunks_are_reproducible():
     b = policies.returns(agent, 10, key, False, chunk=4)
     assert a.shape == (10,) and np.array_equal(a, b)
     assert -20 < a.mean() < -3  # the shipped expert's return is about -4
+
+
+def test_agents_of_one_arch_share_a_compiled_rollout_but_not_their_params():
+    expert = policies.load(EXPERT)
+    scaled = expert._replace(params=jax.tree.map(
+        lambda x: x * 1.5 if jnp.issubdtype(x.dtype, jnp.floating) else x, expert.params))
+    key = jax.random.PRNGKey(4)
+    a = policies.returns(expert, 6, key, True)
+    compiled = len(policies._ROLLOUTS)
+    b = policies.returns(scaled, 6, key, True)
+    assert len(policies._ROLLOUTS) == compiled  # the second agent reused the first's program
+    assert not np.allclose(a, b)  # ... with its own parameters
+    policies._ROLLOUTS.clear()
+    assert np.array_equal(policies.returns(scaled, 6, key, True), b)
 
 
 def test_cli_against_itself_gives_zero_relative_risk(tmp_path, capsys):
