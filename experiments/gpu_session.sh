@@ -63,9 +63,11 @@ for run in "${runs[@]}"; do
     env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$run")
     t=$(( $(left) - 20 ))
     ((t > 200)) || { echo "skip reproduce $run: ${t}s left"; continue; }
-    # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the rest
-    echo "== reproduce $run (max_seconds $((t - 150)), limit ${t}s)"
-    timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - 150))
+    # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the
+    # rest, EVAL_RESERVE seconds (default 150)
+    r=${EVAL_RESERVE:-150}
+    echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
+    timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
     tar czf "$OUT/reproduce-$env.tgz" runs/reproduce-"$env" $(ls -d experiments/results/"$env" 2>/dev/null)
 done
 echo "== done in $(( $(date +%s) - start ))s"
