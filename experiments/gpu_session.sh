@@ -14,6 +14,10 @@
 # REPRODUCE runs experiments/reproduce.py with those arguments (';' between runs) in the time left (max_seconds set
 # to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
 # and, once it has finished, its results.
+# XLA's compiled programs persist in runs/jax-cache, which comes back as $OUT/jax-cache.tgz: carry
+# it to the next call on the same card and its first iteration skips the compile (in each call
+# Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
+# cached Reacher run's first iteration took 10 s instead of 28).
 # Needs: the wheels in .whl (see README, GPU), COMMIT set to the commit that was sent.
 set -u
 start=$(date +%s)
@@ -21,7 +25,8 @@ BUDGET=${BUDGET:-570}
 left() { echo $((BUDGET - ($(date +%s) - start))); }
 
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl || exit
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=.95
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=.95 \
+    JAX_COMPILATION_CACHE_DIR=$PWD/runs/jax-cache
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 
 for item in ${BENCH:-}; do
@@ -70,4 +75,5 @@ for run in "${runs[@]}"; do
     timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
     tar czf "$OUT/reproduce-$env.tgz" runs/reproduce-"$env" $(ls -d experiments/results/"$env" 2>/dev/null)
 done
+[[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
 echo "== done in $(( $(date +%s) - start ))s"
