@@ -89,14 +89,17 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     for it in range(start + 1, cfg.iterations + 1):
         states, metrics = step(states)
         out_of_time = max_seconds is not None and time.time() - t_call > max_seconds
-        if it % cfg.checkpoint_every == 0 or it == cfg.iterations or out_of_time:
-            for i, mngr in enumerate(mngrs):
-                checkpoint.save(mngr, it, _member(states, i))
         metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
         wall = time.time() - t0
+        # logged and flushed before the checkpoint, so that a command killed at any point
+        # leaves every checkpointed iteration in the log (buffered rows once went missing)
         for i, log in enumerate(logs):
             row = {k: float(v[i]) for k, v in metrics.items()}
             log.write(json.dumps({"iteration": it, **row, "train/wall_s": wall}) + "\n")
+            log.flush()
+        if it % cfg.checkpoint_every == 0 or it == cfg.iterations or out_of_time:
+            for i, mngr in enumerate(mngrs):
+                checkpoint.save(mngr, it, _member(states, i))
         if progress:
             steps = metrics["train/env_steps"].sum()
             print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "

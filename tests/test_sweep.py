@@ -1,5 +1,6 @@
 import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -50,14 +51,23 @@ def test_sweep_cli_errors(capsys):
     assert "seeds: must be an integer >= 1" in capsys.readouterr().err
 
 
-def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos):
-    from rail_jax import policies
+def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos, monkeypatch):
+    from rail_jax import checkpoint, policies
 
     demos = reacher_demos[0]
     ms = sweep.members([0.0, 0.25], [0.9], [0])
     whole, split = tmp_path / "whole", tmp_path / "split"
     base = dataclasses.replace(CFG, iterations=4, checkpoint_every=2)
+    # a command killed just after a checkpoint must find that iteration on disk in the log
+    logged_at_save = []
+    save = checkpoint.save
+    monkeypatch.setattr(checkpoint, "save", lambda mngr, it, state: (
+        logged_at_save.append((it, [json.loads(x)["iteration"] for x in
+                                    (Path(mngr.directory).parent / "metrics.jsonl").open()][-1])),
+        save(mngr, it, state)))
     sweep.run(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
+    assert logged_at_save == [(2, 2), (2, 2), (4, 4), (4, 4)]
+    monkeypatch.setattr(checkpoint, "save", save)
     # out of time after iteration 1: checkpoint there, no summary
     assert sweep.run(dataclasses.replace(base, out=str(split)), ms, demos, progress=False,
                      max_seconds=0) is None
