@@ -101,7 +101,9 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
         np.testing.assert_allclose(f(theta), g(theta), rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(jax.grad(f)(theta), jax.grad(g)(theta), rtol=1e-4, atol=1e-7)
     fa, fb = (trpo.fisher_vector_product(o[1], a[3], 0.1)(v) for o in (a, b))
-    np.testing.assert_allclose(fa, fb, rtol=1e-4, atol=1e-6)
+    # float32 sums over 5 slices and over one round off relative to the vector's largest
+    # entries (about 12 here), so small entries get an absolute slack scaled to those
+    np.testing.assert_allclose(fa, fb, rtol=1e-4, atol=1e-6 * float(jax.numpy.abs(fb).max()))
     assert float(jax.numpy.abs(fa - 0.1 * v).max()) > 1e-3  # the KL term is not negligible
 
 
