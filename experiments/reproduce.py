@@ -12,7 +12,8 @@ that has not reached `iterations` after S seconds of training checkpoints there 
 without evaluating; the same command again goes on. Every agent is evaluated with
 `episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
 estimates from 50 trajectories are from the large-sample values); seeds are pooled, and each
-seed is also reported alone (`per_seed`), since training seeds vary more than episodes do.
+seed is also reported alone (`per_seed`), since training seeds vary more than episodes do,
+and with two or more seeds `across_seeds` gives the per-seed GR's mean and t-interval.
 Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
 (Figure 3).
 """
@@ -81,7 +82,11 @@ def table(rets: dict, alpha: float) -> dict:
     per_seed = {str(s): {k: v for k, v in one({"expert": rets["expert"], "gail": rets["gail"][s],
                                                "rail": rets["rail"][s]}).items() if k != "expert"}
                 for s in sorted(rets["gail"])}
-    return {**one(pooled(rets)), "per_seed": per_seed}
+    out = {**one(pooled(rets)), "per_seed": per_seed}
+    if len(per_seed) >= 2:
+        out["across_seeds"] = {k: evaluate.across_runs([r[k]["value"] for r in per_seed.values()])
+                               for k in ("gr_var", "gr_cvar")}
+    return out
 
 
 def cvar_activity(work: Path, ms) -> dict:
@@ -127,6 +132,13 @@ def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict)
         lines.append(f"| {seed} | {cell(r['gail']['mean_return'])} | "
                      f"{cell(r['rail']['mean_return'])} | {cell(r['gail']['cvar'])} | "
                      f"{cell(r['rail']['cvar'])} | {cell(r['gr_var'])} | {cell(r['gr_cvar'])} |")
+    if "across_seeds" in t_many:
+        a = t_many["across_seeds"]
+        lines += ["", "Across seeds (mean of the per-seed GR, Student-t 95% interval over "
+                  "training seeds; runs with GR > 0)", "", "| GR-VaR % | GR-CVaR % |",
+                  "| --- | --- |",
+                  " ".join(f"| {cell(a[k])} ({a[k]['positive']} of {a[k]['runs']})"
+                           for k in ("gr_var", "gr_cvar")) + " |"]
     lines += ["", "RAIL's CVaR term per seed (iterations with non-zero policy weights, the last "
               "of them, final ν and mean trajectory cost R)", "",
               "| seed | active iterations | last active | final ν | final R |",

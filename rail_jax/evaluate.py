@@ -19,6 +19,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import scipy.stats
 
 from rail_jax import metrics, policies
 from rail_jax.config import ConfigError, parse_tool_args
@@ -65,6 +66,22 @@ def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000
             out["gr_cvar"] = _with_ci(metrics.gain_in_reliability(reps["run"]["rel_cvar"],
                                                                   reps["gail"]["rel_cvar"]))
     return out
+
+
+def across_runs(values) -> dict:
+    """Mean of one figure over training runs (seeds) with a Student-t 95% interval.
+
+    The bootstrap intervals of `report` resample episodes of fixed policies, so they leave out
+    how much the policy itself changes from one training seed to the next, which for GR is
+    the larger spread. This one holds it, and with three seeds it is wide (t = 4.30 for two
+    degrees of freedom), as it should be. `positive` counts the runs above zero.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or len(x) < 2:
+        raise ValueError(f"across_runs needs a 1-D array of at least 2 runs, got shape {x.shape}")
+    half = scipy.stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    return {"value": float(x.mean()), "ci95": [float(x.mean() - half), float(x.mean() + half)],
+            "std": float(x.std(ddof=1)), "runs": len(x), "positive": int((x > 0).sum())}
 
 
 def table(rep: dict) -> str:

@@ -86,3 +86,16 @@ def test_cli_errors(capsys, args, msg):
     assert evaluate.main(args) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and msg in err
+
+
+def test_across_runs_is_the_student_t_interval_over_seeds():
+    a = evaluate.across_runs([1.0, 2.0, 3.0])
+    # by hand: mean 2, sample std 1, t_0.975 with 2 degrees of freedom 4.3027
+    assert a["value"] == pytest.approx(2.0) and a["std"] == pytest.approx(1.0)
+    np.testing.assert_allclose(a["ci95"], [2 - 4.302653 / np.sqrt(3), 2 + 4.302653 / np.sqrt(3)],
+                               rtol=1e-6)
+    assert (a["runs"], a["positive"]) == (3, 3)
+    b = evaluate.across_runs([-5.0, 1.0, 7.0, 9.0])
+    assert b["positive"] == 3 and b["ci95"][0] < 0 < b["ci95"][1]
+    with pytest.raises(ValueError, match="at least 2 runs"):
+        evaluate.across_runs([4.0])

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from rail_jax import sweep
 from rail_jax.demos import SHIPPED
@@ -76,3 +77,20 @@ def test_cvar_activity_counts_iterations_with_weights(tmp_path):
             "".join(json.dumps(r) + "\n" for r in rows))
     assert reproduce.cvar_activity(tmp_path, ms) == {"7": {
         "active_iterations": 2, "last_active": 4, "nu_final": -4, "trajectory_cost_final": -40.0}}
+
+
+def test_table_summarizes_gr_across_seeds():
+    rng = np.random.default_rng(0)
+    rets = {"expert": rng.normal(-4, 1, 60),
+            "gail": {s: rng.normal(-9, 3, 30) for s in (0, 1, 2)},
+            "rail": {s: rng.normal(-9 + s, 3, 30) for s in (0, 1, 2)}}
+    t = reproduce.table(rets, 0.9)
+    for k in ("gr_var", "gr_cvar"):
+        per = [t["per_seed"][s][k]["value"] for s in ("0", "1", "2")]
+        a = t["across_seeds"][k]
+        assert a["value"] == pytest.approx(np.mean(per)) and a["runs"] == 3
+        assert a["positive"] == sum(p > 0 for p in per)
+    md = reproduce.markdown("reacher", t, t, 30, 30, {})
+    assert "Across seeds" in md and f"({t['across_seeds']['gr_cvar']['positive']} of 3)" in md
+    one = reproduce.table({**rets, "gail": {0: rets["gail"][0]}, "rail": {0: rets["rail"][0]}}, 0.9)
+    assert "across_seeds" not in one
