@@ -65,8 +65,8 @@ def main(argv: list[str]) -> int:
         print(f"error: no table.json with two or more seeds under {args['results']}", file=sys.stderr)
         return 2
     out = Path(args["out"])
-    record = {k: v for k, v in provenance.record(
-        "python experiments/across_seeds.py " + " ".join(argv)).items() if k in ("commit", "date", "command")}
+    command = " ".join(["python experiments/across_seeds.py", *argv])
+    record = {k: v for k, v in provenance.record(command).items() if k in ("commit", "date", "command")}
     out.with_suffix(".json").write_text(json.dumps({**record, "runs": rows}, indent=2))
     out.with_suffix(".md").write_text(markdown(rows))
     print(out.with_suffix(".md").read_text())
