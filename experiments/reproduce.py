@@ -3,7 +3,8 @@
 expert on the true return.
 
     python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
-        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [key=value ...]
+        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [last=K]
+        [key=value ...]
 
 Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
 from its checkpoints if `work` already holds one, so a long training spans several commands;
@@ -14,6 +15,10 @@ without evaluating; the same command again goes on. Every agent is evaluated wit
 estimates from 50 trajectories are from the large-sample values); seeds are pooled, and each
 seed is also reported alone (`per_seed`), since training seeds vary more than episodes do,
 and with two or more seeds `across_seeds` gives the per-seed GR's mean and t-interval.
+With `last=K` each imitator's episodes come from its last K checkpoints (the episodes split
+evenly, the latest taking any remainder first): a seed's GR then describes where its training
+levelled off rather than one checkpoint, whose own GR moves by tens of points between
+checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500).
 Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
 (Figure 3).
 """
@@ -29,12 +34,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import envs, evaluate, policies, provenance, sweep
-from rail_jax.config import parse_overrides
+from rail_jax import checkpoint, envs, evaluate, policies, provenance, sweep
+from rail_jax.config import ConfigError, parse_overrides
 from rail_jax.demos import SHIPPED
 from rail_jax.train import load_demos
 
-OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds")
+OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "last")
 
 
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
@@ -49,16 +54,38 @@ def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float 
     return cfg, ms, done
 
 
-def returns(cfg, ms, work: Path, n: int, expert_dir: Path) -> dict:
-    """True returns of n episodes: the expert's (n × seeds) and, per seed, GAIL's and RAIL's.
-    GAIL and RAIL of one seed roll out with the same key (common random numbers), so their
-    difference is the policies' alone: two equal policies score equal episodes."""
+def last_steps(run_dir: Path, last: int) -> list[int]:
+    """The iterations of a run's last `last` checkpoints, latest first."""
+    steps = checkpoint.steps(run_dir)[::-1][:last]
+    if len(steps) < last:
+        raise ConfigError(f"last={last}: {run_dir} holds {len(steps)} checkpoints ({steps})")
+    return steps
+
+
+def member_returns(run_dir: Path, n: int, key: jax.Array, last: int = 1) -> np.ndarray:
+    """True returns of n episodes of a run's policy, split evenly over its last `last`
+    checkpoints; the latest rolls out with `key` itself, so last=1 is its last checkpoint's
+    n episodes."""
+    if n < last:
+        raise ConfigError(f"last={last} needs at least as many episodes, got {n}")
+    sizes = [len(a) for a in np.array_split(np.arange(n), last)]
+    return np.concatenate([
+        policies.returns(policies.load(run_dir, step), size,
+                         key if j == 0 else jax.random.fold_in(key, j), False)
+        for j, (step, size) in enumerate(zip(last_steps(run_dir, last), sizes, strict=True))])
+
+
+def returns(cfg, ms, work: Path, n: int, expert_dir: Path, last: int = 1) -> dict:
+    """True returns of n episodes: the expert's (n × seeds) and, per seed, GAIL's and RAIL's
+    (from their last `last` checkpoints). GAIL and RAIL of one seed roll out with the same
+    keys (common random numbers), so their difference is the policies' alone: two equal
+    policies score equal episodes."""
     key = jax.random.PRNGKey(12345)
     seeds = sorted({m.seed for m in ms})
     out = {"expert": policies.returns(policies.load(expert_dir), n * len(seeds), key, False)}
     for name, is_gail in (("gail", True), ("rail", False)):
-        out[name] = {m.seed: policies.returns(policies.load(work / f"member-{i:02d}"), n,
-                                              jax.random.fold_in(key, m.seed), False)
+        out[name] = {m.seed: member_returns(work / f"member-{i:02d}", n,
+                                            jax.random.fold_in(key, m.seed), last)
                      for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == is_gail}
     return out
 
@@ -107,11 +134,16 @@ def cvar_activity(work: Path, ms) -> dict:
     return out
 
 
-def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict) -> str:
+def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict,
+             steps: list[int] | None = None) -> str:
     def cell(x):
         return f"{x['value']:.2f} [{x['ci95'][0]:.2f}, {x['ci95'][1]:.2f}]"
 
-    lines = [f"## {env}: Table 2 (cost = −return; 95% bootstrap intervals)", "",
+    lines = [f"## {env}: Table 2 (cost = −return; 95% bootstrap intervals)", ""]
+    if steps and len(steps) > 1:
+        lines += [f"Each imitator's episodes come from its checkpoints of iterations "
+                  f"{', '.join(map(str, sorted(steps)))}, split evenly.", ""]
+    lines += [
              "| episodes | agent | mean return | VaR_0.9 | CVaR_0.9 | rel. VaR % | rel. CVaR % |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for label, tab in ((n, t), (many, t_many)):
@@ -205,8 +237,8 @@ def main(argv: list[str]) -> int:
     ours = {k: v for k, _, v in (a.partition("=") for a in argv) if k in OURS}
     rest = [a for a in argv if a.partition("=")[0] not in OURS]
     env = parse_overrides(rest).env
-    seeds, n, many = (int(ours.get(k, d)) for k, d in (("seeds", 3), ("episodes", 50),
-                                                        ("many", 10_000)))
+    seeds, n, many, n_last = (int(ours.get(k, d)) for k, d in (("seeds", 3), ("episodes", 50),
+                                                              ("many", 10_000), ("last", 1)))
     work = Path(ours.get("work", f"runs/reproduce-{env}"))
     out = Path(ours.get("out", f"experiments/results/{env}"))
     out.mkdir(parents=True, exist_ok=True)
@@ -219,20 +251,22 @@ def main(argv: list[str]) -> int:
               f"the same command again goes on from {work}")
         return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
-    rets, rets_many = (returns(cfg, ms, work, k, expert_dir) for k in (n, many))
+    steps = last_steps(work / "member-00", n_last)
+    rets, rets_many = (returns(cfg, ms, work, k, expert_dir, n_last) for k in (n, many))
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
     activity = cvar_activity(work, ms)
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
               f"episodes_{many}": t_many, "cvar_activity": activity,
               "lambda_cvar": cfg.lambda_cvar,
-              "iterations": cfg.iterations, "num_envs": cfg.num_envs,
+              "iterations": cfg.iterations, "evaluated_iterations": sorted(steps),
+              "num_envs": cfg.num_envs,
               "expert_trajectories": cfg.expert_trajectories, "expert_dir": os.path.relpath(expert_dir),
               "train_seconds": last["train/wall_s"],
               "training": json.loads((work / "sweep.json").read_text()).get("segments", []),
               **provenance.record(command),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
-    (out / "table.md").write_text(markdown(env, t, t_many, n, many, activity))
+    (out / "table.md").write_text(markdown(env, t, t_many, n, many, activity, steps))
     histogram(out / "histogram.png", pooled(rets_many))
     training_curves(out / "training.png", work, ms)
     print((out / "table.md").read_text())

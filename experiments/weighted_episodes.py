@@ -32,7 +32,7 @@ def episode_table(run_dir: Path, n: int, key: jax.Array) -> dict:
         raise ConfigError(f"weighted_episodes: {run_dir} was trained on reward={cfg.reward}, "
                           "so it has no discriminator")
     env = envs.make(cfg.env)
-    state = checkpoint.restore_latest(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)))
+    state = checkpoint.restore(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)))
     if state is None:
         raise ConfigError(f"weighted_episodes: {run_dir} holds no checkpoint")
     nets = learner.make_nets(cfg, env)

@@ -70,17 +70,24 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
                  ("brax_ppo", meta["env"]))
 
 
-def load(run_dir: str | Path) -> Agent:
-    """The policy of a run or expert directory's last checkpoint."""
+def load(run_dir: str | Path, step: int | None = None) -> Agent:
+    """The policy of a run or expert directory's last checkpoint, or of a run's checkpoint of
+    iteration `step`."""
     run_dir = Path(run_dir).absolute()  # orbax refuses relative checkpoint paths
     if (run_dir / "expert.json").is_file():
+        if step is not None:
+            raise ConfigError(f"{run_dir} is an expert; only its last checkpoint loads")
         return _brax_ppo(run_dir, json.loads((run_dir / "expert.json").read_text()))
     try:
         cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
     except (OSError, ValueError, TypeError) as e:
         raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
     env = envs.make(cfg.env)
-    state = checkpoint.restore_latest(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)))
+    try:
+        state = checkpoint.restore(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)),
+                                   step)
+    except FileNotFoundError as e:
+        raise ConfigError(str(e)) from None
     if state is None:
         raise ConfigError(f"expert: {run_dir} holds no checkpoint")
     return of_state(cfg, env, state)

@@ -126,7 +126,7 @@ def _member(states, i: int):
 
 def _restore(states, dirs: list[Path]):
     """Every member's last checkpoint, stacked; all members must have one."""
-    restored = [checkpoint.restore_latest(d, _member(states, i)) for i, d in enumerate(dirs)]
+    restored = [checkpoint.restore(d, _member(states, i)) for i, d in enumerate(dirs)]
     if any(r is None for r in restored):
         raise ConfigError(f"resume: {dirs[restored.index(None)]} holds no checkpoint")
     return jax.tree.map(lambda *x: jnp.stack(x), *restored)

@@ -76,7 +76,7 @@ def run(cfg: Config, expert: learner.Demos | None = None,
     state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed))
     mngr = checkpoint.manager(out)
     if cfg.resume is not None:
-        restored = checkpoint.restore_latest(out, state)
+        restored = checkpoint.restore(out, state)
         state = state if restored is None else restored
     step = jax.jit(learner.make_train_step(cfg, env, expert))
     start = int(state.iteration)

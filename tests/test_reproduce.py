@@ -6,10 +6,12 @@ import json
 import shutil
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
-from rail_jax import sweep
+from rail_jax import policies, sweep
+from rail_jax.config import ConfigError
 from rail_jax.demos import SHIPPED
 
 spec = importlib.util.spec_from_file_location(
@@ -54,6 +56,21 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
     last = json.loads(rows[-1])
     assert act["nu_final"] == last["train/nu"] < 0
     assert act["trajectory_cost_final"] == last["train/gail_cost_mean"]
+
+    # last=2: the episodes of checkpoints 2 and 1 (the one max_seconds left), the latest's
+    # rolled out with the seed's own key, as with last=1 (4 episodes each: main compiled that size)
+    member, key = work / "member-01", jax.random.fold_in(jax.random.PRNGKey(12345), 0)
+    assert reproduce.last_steps(member, 2) == [2, 1]
+    both = reproduce.member_returns(member, 8, key, last=2)
+    np.testing.assert_array_equal(both[:4], reproduce.member_returns(member, 4, key))
+    older_key = jax.random.fold_in(key, 1)
+    older = policies.returns(policies.load(member, 1), 4, older_key, False)
+    np.testing.assert_array_equal(both[4:], older)
+    assert not np.array_equal(older, policies.returns(policies.load(member), 4, older_key, False))
+    with pytest.raises(ConfigError, match="holds 2 checkpoints"):
+        reproduce.member_returns(member, 8, key, last=3)
+    with pytest.raises(ConfigError, match="no checkpoint of iteration 7"):
+        policies.load(member, 7)
 
     # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal episodes
     cfg, ms = sweep.parse([f"resume={work}"])
