@@ -22,18 +22,19 @@ def save(mngr: ocp.CheckpointManager, step: int, state) -> None:
 
 def steps(run_dir: str | Path) -> list[int]:
     """The iterations a run holds checkpoints of, oldest first."""
-    return sorted(manager(run_dir).all_steps())
+    with manager(run_dir) as mngr:
+        return sorted(mngr.all_steps())
 
 
 def restore(run_dir: str | Path, like, step: int | None = None):
     """The checkpoint of iteration `step` (by default the last one) of a run, shaped like
-    `like` (a freshly initialized state); None if the run has none."""
-    mngr = manager(run_dir)
-    step = mngr.latest_step() if step is None else step
-    if step is None:
-        return None
-    if step not in mngr.all_steps():
-        raise FileNotFoundError(f"{run_dir}: no checkpoint of iteration {step} "
-                                f"(it holds {sorted(mngr.all_steps())})")
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-    return mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    `like` (a freshly initialized state, or its jax.eval_shape); None if the run has none."""
+    with manager(run_dir) as mngr:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            return None
+        if step not in mngr.all_steps():
+            raise FileNotFoundError(f"{run_dir}: no checkpoint of iteration {step} "
+                                    f"(it holds {sorted(mngr.all_steps())})")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        return mngr.restore(step, args=ocp.args.StandardRestore(abstract))

@@ -89,7 +89,7 @@ def write(agent, n: int, seed: int, mode: str, out: str | Path, expert: str) -> 
     obs, act, rew, length = policies.sample(agent, n, jax.random.PRNGKey(seed), mode == "mean")
     returns = rew.sum(1)
     env = agent.env
-    meta = dict(env=agent.env_name, obs_size=env.observation_size, act_size=env.action_size,
+    meta = dict(env=agent.env_name, obs_size=envs.observation_size(env), act_size=env.action_size,
                 episode_length=envs.task(agent.env_name).episode_length,
                 expert_return_mean=float(returns.mean()), expert_return_std=float(returns.std()),
                 seed=seed, mode=mode, expert=expert, version=rail_jax.__version__)
@@ -147,9 +147,9 @@ def load(path: str | Path, env_name: str | None = None):
             fail(f"{k} holds NaN or inf")
     if env_name is not None:
         env = envs.make(env_name)
-        if obs.shape[2] != env.observation_size or act.shape[2] != env.action_size:
+        if obs.shape[2] != envs.observation_size(env) or act.shape[2] != env.action_size:
             fail(f"observation/action sizes {obs.shape[2]}/{act.shape[2]} do not match {env_name}'s "
-                 f"{env.observation_size}/{env.action_size}")
+                 f"{envs.observation_size(env)}/{env.action_size}")
     demos = learner.Demos(jnp.asarray(obs), jnp.asarray(act), jnp.asarray(length, jnp.int32))
     return demos, meta
 

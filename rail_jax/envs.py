@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 from brax import envs as brax_envs
 
 
@@ -56,3 +57,11 @@ def make(name: str):
         env.sys = env.sys.tree_replace({"opt.iterations": t.solver[0],
                                         "opt.ls_iterations": t.solver[1]})
     return env
+
+
+def observation_size(env) -> int:
+    """env.observation_size, from the shapes alone. brax's property resets the env eagerly on
+    every read, and on the CPU each such reset keeps about 190 memory mappings for good:
+    evaluating a sweep's 120 checkpoints passed Linux's limit of 65,530 and LLVM then failed
+    with "Cannot allocate memory"."""
+    return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]

@@ -57,7 +57,7 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
     if left <= 0:
         return meta
     env = envs.make(env_name)
-    config = ppo_checkpoint.network_config(observation_size=env.observation_size,
+    config = ppo_checkpoint.network_config(observation_size=envs.observation_size(env),
                                            action_size=env.action_size,
                                            normalize_observations=True,
                                            network_factory=ppo_networks.make_ppo_networks)

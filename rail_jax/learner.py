@@ -38,7 +38,7 @@ class Nets(NamedTuple):
 
 def make_nets(cfg: Config, env) -> Nets:
     hidden = (cfg.hidden, cfg.hidden)
-    o, a = env.observation_size, env.action_size
+    o, a = envs.observation_size(env), env.action_size
     return Nets(networks.make_policy(o, a, hidden, cfg.policy_std),
                 networks.make_value(o, hidden), networks.make_discriminator(o, a, hidden))
 
@@ -61,7 +61,7 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -
         nu=f32(0.0 if cfg.nu_init is None else cfg.nu_init),
         hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
                    alpha=f32(cfg.alpha if alpha is None else alpha)),
-        norm=running_statistics.init_state(jnp.zeros((env.observation_size,), jnp.float32)),
+        norm=running_statistics.init_state(jnp.zeros((envs.observation_size(env),), jnp.float32)),
         key=key, iteration=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.float32),
     )
     # Python scalars (brax's normalizer holds one) and weak types would make the state that

@@ -52,7 +52,7 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
     if not last:
         raise ConfigError(f"expert: {run_dir} holds no checkpoint")
     env = envs.make(meta["env"])
-    net = ppo_networks.make_ppo_networks(env.observation_size, env.action_size,
+    net = ppo_networks.make_ppo_networks(envs.observation_size(env), env.action_size,
                                          preprocess_observations_fn=running_statistics.normalize)
     make_policy = ppo_networks.make_inference_fn(net)
 
@@ -84,8 +84,9 @@ def load(run_dir: str | Path, step: int | None = None) -> Agent:
         raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
     env = envs.make(cfg.env)
     try:
-        state = checkpoint.restore(run_dir, learner.init_state(cfg, env, jax.random.PRNGKey(0)),
-                                   step)
+        # shapes only: restoring needs no freshly initialized parameters
+        like = jax.eval_shape(lambda: learner.init_state(cfg, env, jax.random.PRNGKey(0)))
+        state = checkpoint.restore(run_dir, like, step)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
     if state is None:

@@ -1,5 +1,6 @@
 import os
 from importlib import metadata
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +17,18 @@ def test_unknown_env_lists_valid_ones():
 def test_task_uses_its_solver_setting(name):
     sys = envs.make(name).sys
     assert (int(sys.opt.iterations), int(sys.opt.ls_iterations)) == envs.TASKS[name].solver
+
+
+def test_observation_size_is_brax_s_without_its_eager_reset(reacher):
+    assert envs.observation_size(reacher) == reacher.observation_size == 11
+    maps = Path("/proc/self/maps")
+    if not maps.exists():
+        pytest.skip("counts Linux memory mappings")
+    count = lambda: len(maps.read_text().splitlines())  # noqa: E731
+    before = count()
+    for _ in range(5):
+        envs.observation_size(reacher)
+    assert count() - before < 50  # brax's property kept about 190 more on every read
 
 
 def test_table1_presets():
