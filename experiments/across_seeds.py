@@ -1,12 +1,18 @@
 """GR-VaR and GR-CVaR across training seeds for every committed reproduction.
 
     python experiments/across_seeds.py [results=experiments/results] [out=experiments/results/across-seeds]
+        [join=A+B[,C+D ...]]
 
 Each `table.json` pools its seeds and bootstraps episodes, so its intervals hold the luck of
 the evaluation episodes but not of training. This reads each table's per-seed GR at its
 largest episode count and gives their mean with a Student-t interval over seeds
 (`evaluate.across_runs`), beside the pooled figure, as out.json and out.md. It reads the
 committed tables only; nothing is rolled out again.
+
+`join=A+B` adds a row `A+B` whose interval is over the seeds of both A and B: the same
+experiment (its config but for the seed, the evaluated iterations, the episode count) trained
+and evaluated again on other seeds, so a replication narrows the interval over seeds. It has no
+pooled figure, since the tables keep no episodes to pool.
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ from rail_jax import evaluate, provenance
 from rail_jax.config import parse_tool_args
 
 KEYS = ("gr_var", "gr_cvar")
+# what may differ between tables that `join` treats as one experiment
+PER_RUN = ("seed", "out", "resume")
 
 
 def summarize(table: dict) -> dict:
@@ -31,9 +39,40 @@ def summarize(table: dict) -> dict:
             "across_seeds": {k: evaluate.across_runs(v) for k, v in per.items()}}
 
 
+def same_experiment(table: dict) -> dict:
+    many = max(int(k[9:]) for k in table if k.startswith("episodes_"))
+    config = {k: v for k, v in table["config"].items() if k not in PER_RUN}
+    # tables from before `last=K` were evaluated on their last checkpoint alone
+    return {"config": config, "episodes": many,
+            "evaluated_iterations": table.get("evaluated_iterations") or [table["iterations"]]}
+
+
+def join(tables: dict, names: list[str]) -> dict:
+    """One row over the seeds of several tables of the same experiment."""
+    if len(names) < 2:
+        raise ValueError(f"join: {'+'.join(names)} names one table; join two or more with '+'")
+    missing = [n for n in names if n not in tables]
+    if missing:
+        raise ValueError(f"join: no table with two or more seeds named {', '.join(missing)}")
+    first = same_experiment(tables[names[0]])
+    for n in names[1:]:
+        if same_experiment(tables[n]) != first:
+            raise ValueError(f"join: {n} is not the experiment {names[0]} is (config but the "
+                             "seed, evaluated iterations or episode count differ)")
+    seeds = [s for n in names for s in tables[n]["seeds"]]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"join: {'+'.join(names)} share seeds ({sorted(seeds)})")
+    rows = [summarize(tables[n]) for n in names]
+    per = {k: [v for r in rows for v in r["per_seed"][k]] for k in KEYS}
+    return {"seeds": seeds, "episodes": first["episodes"], "num_envs": rows[0]["num_envs"],
+            "trained_on": sorted({c for r in rows for c in r["trained_on"]}),
+            "pooled": None, "per_seed": per, "joins": names,
+            "across_seeds": {k: evaluate.across_runs(v) for k, v in per.items()}}
+
+
 def markdown(rows: dict) -> str:
     def cell(x):
-        return f"{x['value']:.1f} [{x['ci95'][0]:.1f}, {x['ci95'][1]:.1f}]"
+        return f"{x['value']:.1f} [{x['ci95'][0]:.1f}, {x['ci95'][1]:.1f}]" if x else "–"
 
     lines = ["GR over GAIL, %: pooled over seeds with an episode bootstrap, and the mean of the "
              "per-seed figures with a Student-t 95% interval over training seeds", "",
@@ -41,7 +80,7 @@ def markdown(rows: dict) -> str:
              "seeds | per seed | GR-VaR pooled | GR-VaR across seeds |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in rows.items():
-        a, p = r["across_seeds"], r["pooled"]
+        a, p = r["across_seeds"], r["pooled"] or dict.fromkeys(KEYS)
         per = ", ".join(f"{v:+.1f}" for v in r["per_seed"]["gr_cvar"])
         lines.append(f"| {name} | {', '.join(r['trained_on'])} | {r['num_envs']} | "
                      f"{r['episodes']:,} | {len(r['seeds'])} | {cell(p['gr_cvar'])} | "
@@ -52,17 +91,16 @@ def markdown(rows: dict) -> str:
 def main(argv: list[str]) -> int:
     try:
         args = parse_tool_args(argv, dict(results="experiments/results",
-                                          out="experiments/results/across-seeds"))
+                                          out="experiments/results/across-seeds", join=""))
+        tables = {f.parent.name: t for f in sorted(Path(args["results"]).glob("*/table.json"))
+                  if len((t := json.loads(f.read_text())).get("seeds", [])) >= 2}
+        if not tables:
+            raise ValueError(f"no table.json with two or more seeds under {args['results']}")
+        rows = {name: summarize(t) for name, t in tables.items()}
+        for group in filter(None, args["join"].split(",")):
+            rows[group] = join(tables, group.split("+"))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
-    rows = {}
-    for f in sorted(Path(args["results"]).glob("*/table.json")):
-        table = json.loads(f.read_text())
-        if len(table.get("seeds", [])) >= 2:
-            rows[f.parent.name] = summarize(table)
-    if not rows:
-        print(f"error: no table.json with two or more seeds under {args['results']}", file=sys.stderr)
         return 2
     out = Path(args["out"])
     command = " ".join(["python experiments/across_seeds.py", *argv])

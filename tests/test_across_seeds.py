@@ -44,3 +44,34 @@ def test_reads_the_largest_episode_count_and_skips_single_seed_runs(tmp_path):
     assert "| task-a |" in out.with_suffix(".md").read_text()
     assert across_seeds.main([f"results={tmp_path / 'none'}", f"out={out}"]) == 2
     assert across_seeds.main(["bogus=1"]) == 2
+
+
+def _experiment(seeds, cvar, iterations=1000, seed=0):
+    return {"seeds": seeds, "num_envs": 64, "training": [{"card": "cpu"}],
+            "evaluated_iterations": [iterations - 50, iterations],
+            "config": {"env": "reacher", "iterations": iterations, "seed": seed,
+                       "out": f"runs/{seed}", "resume": None},
+            "episodes_1000": _tab(cvar)}
+
+
+def test_join_takes_the_interval_over_both_tables_seeds(tmp_path):
+    res = tmp_path / "results"
+    tables = {"first": _experiment([0, 1], [-10.0, 30.0]),
+              "again": _experiment([2, 3, 4], [20.0, 40.0, 0.0], seed=2),
+              "longer": _experiment([5, 6], [1.0, 2.0], iterations=1500, seed=5),
+              "same-seeds": _experiment([0, 1], [1.0, 2.0])}
+    for name, t in tables.items():
+        (res / name).mkdir(parents=True)
+        (res / name / "table.json").write_text(json.dumps(t))
+    out = tmp_path / "summary"
+    assert across_seeds.main([f"results={res}", f"out={out}", "join=first+again"]) == 0
+    row = json.loads(out.with_suffix(".json").read_text())["runs"]["first+again"]
+    assert row["seeds"] == [0, 1, 2, 3, 4] and row["pooled"] is None
+    assert row["per_seed"]["gr_cvar"] == [-10.0, 30.0, 20.0, 40.0, 0.0]
+    both = across_seeds.evaluate.across_runs([-10.0, 30.0, 20.0, 40.0, 0.0])
+    assert row["across_seeds"]["gr_cvar"] == both
+    assert row["across_seeds"]["gr_var"]["value"] == pytest.approx(8.0)
+    assert "| first+again | cpu | 64 | 1,000 | 5 | – |" in out.with_suffix(".md").read_text()
+    # another experiment, shared seeds, a missing table or one name alone is refused
+    for bad in ("first+longer", "first+same-seeds", "first+nothing", "first"):
+        assert across_seeds.main([f"results={res}", f"out={out}", f"join={bad}"]) == 2
