@@ -6,7 +6,8 @@
 Each `table.json` pools its seeds and bootstraps episodes, so its intervals hold the luck of
 the evaluation episodes but not of training. This reads each table's per-seed GR at its
 largest episode count and gives their mean with a Student-t interval over seeds
-(`evaluate.across_runs`), beside the pooled figure, as out.json and out.md. It reads the
+(`evaluate.across_runs`), beside the pooled figure, and one-sided p-values of GR-CVaR > 0
+over seeds, as out.json and out.md. It reads the
 committed tables only; nothing is rolled out again.
 
 `join=A+B` adds a row `A+B` whose interval is over the seeds of both A and B: the same
@@ -75,16 +76,18 @@ def markdown(rows: dict) -> str:
         return f"{x['value']:.1f} [{x['ci95'][0]:.1f}, {x['ci95'][1]:.1f}]" if x else "–"
 
     lines = ["GR over GAIL, %: pooled over seeds with an episode bootstrap, and the mean of the "
-             "per-seed figures with a Student-t 95% interval over training seeds", "",
+             "per-seed figures with a Student-t 95% interval over training seeds; one-sided p of GR-CVaR > 0 "
+             "over seeds (Wilcoxon signed-rank, t-test)", "",
              "| run | trained on | envs | episodes/seed | seeds | GR-CVaR pooled | GR-CVaR across "
-             "seeds | per seed | GR-VaR pooled | GR-VaR across seeds |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "seeds | per seed | GR-VaR pooled | GR-VaR across seeds | p Wilcoxon | p t |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in rows.items():
         a, p = r["across_seeds"], r["pooled"] or dict.fromkeys(KEYS)
         per = ", ".join(f"{v:+.1f}" for v in r["per_seed"]["gr_cvar"])
         lines.append(f"| {name} | {', '.join(r['trained_on'])} | {r['num_envs']} | "
                      f"{r['episodes']:,} | {len(r['seeds'])} | {cell(p['gr_cvar'])} | "
-                     f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} |")
+                     f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} | "
+                     f"{a['gr_cvar']['p_wilcoxon']:.3f} | {a['gr_cvar']['p_t']:.3f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -75,13 +75,24 @@ def across_runs(values) -> dict:
     how much the policy itself changes from one training seed to the next, which for GR is
     the larger spread. This one holds it, and with three seeds it is wide (t = 4.30 for two
     degrees of freedom), as it should be. `positive` counts the runs above zero.
+
+    `p_wilcoxon` and `p_t` test the one-sided hypothesis that the figure is above zero (for
+    GR: RAIL's tail lighter than GAIL's) with the signed-rank and the one-sample t-test: a
+    pre-registered batch of seeds names one of them as its test. Wilcoxon's drops zero runs
+    and, with none left, gives 1; t, with no spread, gives 0 above zero and 1 otherwise.
     """
     x = np.asarray(values, dtype=np.float64)
     if x.ndim != 1 or len(x) < 2:
         raise ValueError(f"across_runs needs a 1-D array of at least 2 runs, got shape {x.shape}")
     half = scipy.stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    nonzero = x[x != 0]
+    p_w = scipy.stats.wilcoxon(nonzero, alternative="greater").pvalue if len(nonzero) else 1.0
+    # runs that all agree have no spread for t to scale by: the sign alone decides
+    p_t = (scipy.stats.ttest_1samp(x, 0.0, alternative="greater").pvalue if x.std() > 0
+           else float(x[0] <= 0))
     return {"value": float(x.mean()), "ci95": [float(x.mean() - half), float(x.mean() + half)],
-            "std": float(x.std(ddof=1)), "runs": len(x), "positive": int((x > 0).sum())}
+            "std": float(x.std(ddof=1)), "runs": len(x), "positive": int((x > 0).sum()),
+            "p_wilcoxon": float(p_w), "p_t": float(p_t)}
 
 
 def table(rep: dict) -> str:

@@ -1,9 +1,11 @@
+import itertools
 import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.stats
 
 from rail_jax import demos, evaluate, metrics, policies
 
@@ -99,3 +101,23 @@ def test_across_runs_is_the_student_t_interval_over_seeds():
     assert b["positive"] == 3 and b["ci95"][0] < 0 < b["ci95"][1]
     with pytest.raises(ValueError, match="at least 2 runs"):
         evaluate.across_runs([4.0])
+
+
+def test_across_runs_one_sided_p_values_match_exact_references():
+    x = np.array([-5.0, 1.0, 7.0, 9.0, 3.0, -2.0, 11.0])
+    # the signed-rank statistic's exact null distribution: every sign pattern of the ranks
+    ranks = np.argsort(np.argsort(np.abs(x))) + 1.0
+    observed = ranks[x > 0].sum()
+    signs = np.array(list(itertools.product([0, 1], repeat=len(x))))
+    expected_w = np.mean(signs @ ranks >= observed)
+    # t by hand: mean / (s / sqrt n) against Student's t with n - 1 degrees of freedom
+    t = x.mean() / (x.std(ddof=1) / np.sqrt(len(x)))
+    expected_t = 1 - scipy.stats.t.cdf(t, len(x) - 1)
+    a = evaluate.across_runs(x)
+    assert a["p_wilcoxon"] == pytest.approx(expected_w) and a["p_t"] == pytest.approx(expected_t)
+    # one-sided: the mirror image is the other tail; a zero run is dropped from the ranks
+    mirror = np.mean(signs @ ranks >= ranks.sum() - observed)
+    assert evaluate.across_runs(-x)["p_wilcoxon"] == pytest.approx(mirror) and mirror > 0.5
+    assert evaluate.across_runs([0.0, *x])["p_wilcoxon"] == pytest.approx(expected_w)
+    assert evaluate.across_runs([0.0, 0.0])["p_wilcoxon"] == 1.0
+    assert evaluate.across_runs([0.0, 0.0])["p_t"] == 1.0 and evaluate.across_runs([2.0, 2.0])["p_t"] == 0.0
