@@ -61,7 +61,7 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     """Trains all members for cfg.iterations; returns (and writes) the summary. With
     `max_seconds`, stops at the first iteration past that many seconds of this call, saves a
     checkpoint there and returns None if cfg.iterations is not reached (resume goes on).
-    sweep.json lists each call's iterations with its card, commit and `command`."""
+    sweep.json lists each call's iterations with its card, commit (at its start) and `command`."""
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = load_demos(cfg)
@@ -85,6 +85,9 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     t_call = time.time()
     t0 = t_call - max(resume_log(d / "metrics.jsonl", start) for d in dirs)
     logs = [open(d / "metrics.jsonl", "a") for d in dirs]
+    # the commit that trains, read now: a result written later must not name a commit made
+    # while it ran
+    started = provenance.record(command or " ".join(sys.argv))
     it = start
     for it in range(start + 1, cfg.iterations + 1):
         states, metrics = step(states)
@@ -111,8 +114,7 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     for mngr in mngrs:
         mngr.close()
     if it > start:
-        segments.append({**provenance.record(command or " ".join(sys.argv)),
-                         "iterations": f"{start + 1}-{it}"})
+        segments.append({**started, "iterations": f"{start + 1}-{it}"})
         meta_path.write_text(json.dumps(meta, indent=2))
     if it < cfg.iterations:
         return None

@@ -65,8 +65,13 @@ def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos,
         logged_at_save.append((it, [json.loads(x)["iteration"] for x in
                                     (Path(mngr.directory).parent / "metrics.jsonl").open()][-1])),
         save(mngr, it, state)))
+    # a commit made while the sweep trains is not the one that trained it
+    monkeypatch.setattr(sweep.provenance, "commit",
+                        lambda: "made-meanwhile" if logged_at_save else "at-start")
     sweep.run(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
     assert logged_at_save == [(2, 2), (2, 2), (4, 4), (4, 4)]
+    segment, = json.loads((whole / "sweep.json").read_text())["segments"]
+    assert (segment["commit"], segment["iterations"]) == ("at-start", "1-4")
     monkeypatch.setattr(checkpoint, "save", save)
     # out of time after iteration 1: checkpoint there, no summary
     assert sweep.run(dataclasses.replace(base, out=str(split)), ms, demos, progress=False,
