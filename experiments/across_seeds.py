@@ -84,10 +84,10 @@ def markdown(rows: dict) -> str:
     for name, r in rows.items():
         a, p = r["across_seeds"], r["pooled"] or dict.fromkeys(KEYS)
         per = ", ".join(f"{v:+.1f}" for v in r["per_seed"]["gr_cvar"])
+        tests = " | ".join(f"{a['gr_cvar'][k]:.3f}" for k in ("p_wilcoxon", "p_t"))
         lines.append(f"| {name} | {', '.join(r['trained_on'])} | {r['num_envs']} | "
                      f"{r['episodes']:,} | {len(r['seeds'])} | {cell(p['gr_cvar'])} | "
-                     f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} | "
-                     f"{a['gr_cvar']['p_wilcoxon']:.3f} | {a['gr_cvar']['p_t']:.3f} |")
+                     f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} | {tests} |")
     return "\n".join(lines) + "\n"
 
 
