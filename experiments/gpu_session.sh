@@ -12,8 +12,8 @@
 # EVALS (default 50) is brax's number of evaluations over what is left of the run: HalfCheetah's
 # (128 episodes of 1,000 steps, about 6 s on an H100) cost twice its training at 50 over 11M steps.
 # REPRODUCE runs experiments/reproduce.py with those arguments (';' between runs) in the time left (max_seconds set
-# to fit); $OUT/reproduce-ENV.tgz holds its work directory (carry runs/reproduce-ENV to go on)
-# and, once it has finished, its results.
+# to fit); $OUT/NAME.tgz holds its work directory NAME (work=, default runs/reproduce-ENV; carry
+# it to go on) and, once it has finished, its results (out=, default experiments/results/ENV).
 # XLA's compiled programs persist in runs/jax-cache, which comes back as $OUT/jax-cache.tgz: carry
 # it to the next call on the same card and its first iteration skips the compile (in each call
 # Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
@@ -65,7 +65,13 @@ done
 IFS=';' read -ra runs <<<"${REPRODUCE:-}"
 for run in "${runs[@]}"; do
     [[ -n ${run// /} ]] || continue
-    env=$(sed -n 's/.*env=\([a-z0-9]*\).*/\1/p' <<<"$run")
+    env=$(sed -n 's/.*\benv=\([a-z0-9]*\).*/\1/p' <<<"$run")
+    # the run's own work= and out=, else reproduce.py's defaults: a tgz holding another run's
+    # directory would leave this one's checkpoints on the device
+    work=$(sed -n 's/.*\bwork=\([^ ]*\).*/\1/p' <<<"$run")
+    work=${work:-runs/reproduce-$env}
+    res=$(sed -n 's/.*\bout=\([^ ]*\).*/\1/p' <<<"$run")
+    res=${res:-experiments/results/$env}
     t=$(( $(left) - 20 ))
     ((t > 200)) || { echo "skip reproduce $run: ${t}s left"; continue; }
     # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the
@@ -73,7 +79,7 @@ for run in "${runs[@]}"; do
     r=${EVAL_RESERVE:-150}
     echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
     timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
-    tar czf "$OUT/reproduce-$env.tgz" runs/reproduce-"$env" $(ls -d experiments/results/"$env" 2>/dev/null)
+    tar czf "$OUT/$(basename "$work").tgz" "$work" $(ls -d "$res" 2>/dev/null)
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
 echo "== done in $(( $(date +%s) - start ))s"
