@@ -36,5 +36,9 @@ def restore(run_dir: str | Path, like, step: int | None = None):
         if step not in mngr.all_steps():
             raise FileNotFoundError(f"{run_dir}: no checkpoint of iteration {step} "
                                     f"(it holds {sorted(mngr.all_steps())})")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        # Without a sharding orbax takes the saved one, which fails on another platform (a
+        # GPU run's checkpoints restored on a CPU: "Topology mismatch"); jax.eval_shape has none.
+        here = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
+            x.shape, x.dtype, sharding=getattr(x, "sharding", None) or here), like)
         return mngr.restore(step, args=ocp.args.StandardRestore(abstract))
