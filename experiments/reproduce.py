@@ -62,31 +62,36 @@ def last_steps(run_dir: Path, last: int) -> list[int]:
     return steps
 
 
-def member_returns(run_dir: Path, n: int, key: jax.Array, last: int = 1) -> np.ndarray:
-    """True returns of n episodes of a run's policy, split evenly over its last `last`
-    checkpoints; the latest rolls out with `key` itself, so last=1 is its last checkpoint's
-    n episodes."""
-    if n < last:
-        raise ConfigError(f"last={last} needs at least as many episodes, got {n}")
-    sizes = [len(a) for a in np.array_split(np.arange(n), last)]
-    return np.concatenate([
-        policies.returns(policies.load(run_dir, step), size,
-                         key if j == 0 else jax.random.fold_in(key, j), False)
-        for j, (step, size) in enumerate(zip(last_steps(run_dir, last), sizes, strict=True))])
-
-
-def returns(cfg, ms, work: Path, n: int, expert_dir: Path, last: int = 1) -> dict:
-    """True returns of n episodes: the expert's (n × seeds) and, per seed, GAIL's and RAIL's
-    (from their last `last` checkpoints). GAIL and RAIL of one seed roll out with the same
-    keys (common random numbers), so their difference is the policies' alone: two equal
-    policies score equal episodes."""
+def returns(cfg, ms, work: Path, counts: list[int], expert_dir: Path, last: int = 1) -> list[dict]:
+    """For each n in counts, true returns of n episodes: the expert's (n × seeds) and, per seed,
+    GAIL's and RAIL's, split evenly over their last `last` checkpoints. A seed's latest
+    checkpoint rolls out with the seed's key itself (so last=1 is its last checkpoint's n
+    episodes) and its j-th older one with fold_in(key, j); GAIL and RAIL of one seed share
+    those keys (common random numbers), so their difference is the policies' alone: two equal
+    policies score equal episodes. Each checkpoint loads once, and all members' j-th
+    checkpoints roll out side by side."""
     key = jax.random.PRNGKey(12345)
     seeds = sorted({m.seed for m in ms})
-    out = {"expert": policies.returns(policies.load(expert_dir), n * len(seeds), key, False)}
-    for name, is_gail in (("gail", True), ("rail", False)):
-        out[name] = {m.seed: member_returns(work / f"member-{i:02d}", n,
-                                            jax.random.fold_in(key, m.seed), last)
-                     for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == is_gail}
+    expert = policies.load(expert_dir)
+    agents = [[policies.load(work / f"member-{i:02d}", step)
+               for step in last_steps(work / f"member-{i:02d}", last)] for i in range(len(ms))]
+    keys = [jax.random.fold_in(key, m.seed) for m in ms]
+    out = []
+    for n in counts:
+        if n < last:
+            raise ConfigError(f"last={last} needs at least as many episodes, got {n}")
+        per = [[] for _ in ms]
+        for j, part in enumerate(np.array_split(np.arange(n), last)):
+            rets = policies.returns_of([a[j] for a in agents], len(part),
+                                       [k if j == 0 else jax.random.fold_in(k, j) for k in keys],
+                                       False)
+            for p, r in zip(per, rets, strict=True):
+                p.append(r)
+        t = {"expert": policies.returns(expert, n * len(seeds), key, False)}
+        for name, is_gail in (("gail", True), ("rail", False)):
+            t[name] = {m.seed: np.concatenate(p) for m, p in zip(ms, per, strict=True)
+                       if (m.lambda_cvar == 0.0) == is_gail}
+        out.append(t)
     return out
 
 
@@ -252,7 +257,7 @@ def main(argv: list[str]) -> int:
         return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
     steps = last_steps(work / "member-00", n_last)
-    rets, rets_many = (returns(cfg, ms, work, k, expert_dir, n_last) for k in (n, many))
+    rets, rets_many = returns(cfg, ms, work, [n, many], expert_dir, n_last)
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
     activity = cvar_activity(work, ms)
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,

@@ -7,7 +7,6 @@ evaluation roll both out the same way.
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -97,36 +96,67 @@ def load(run_dir: str | Path, step: int | None = None) -> Agent:
 _ROLLOUTS: dict = {}
 
 
-def _rollout_fn(agent: Agent, n: int, deterministic: bool, returns_only: bool = False):
-    """rollout(params, key) for the agent's arch, compiled once per (arch, n, mode) and kept:
-    evaluating the members of a sweep and their expert, each twice, otherwise compiled a
-    1,000-step MJX rollout fourteen times (over 400 s for Hopper on an H100)."""
-    spec = (agent.arch, n, deterministic, returns_only)
+def _rollout_fn(agent: Agent, n: int, deterministic: bool, returns_only: bool = False,
+                members: int = 0):
+    """rollout(params, key) for the agent's arch, compiled once per (arch, n, mode, members) and
+    kept: evaluating the members of a sweep and their expert, each twice, otherwise compiled a
+    1,000-step MJX rollout fourteen times (over 400 s for Hopper on an H100). With members > 0
+    it takes that many agents' params and keys, stacked, and rolls them out side by side."""
+    spec = (agent.arch, n, deterministic, returns_only, members)
     if spec not in _ROLLOUTS:
         length = envs.task(agent.env_name).episode_length
         env, act = agent.env, agent.act
+        # one stop test for all members: a per-member one would make vmap select between old
+        # and new copies of the whole loop state every step
+        axis = "members" if members else None
 
         def run(params, key):
-            ep = rollout(env, act(params, deterministic), key, n, length, True)
+            ep = rollout(env, act(params, deterministic), key, n, length, True, axis_name=axis)
             return ep.returns if returns_only else ep
 
-        _ROLLOUTS[spec] = jax.jit(run)
-    return functools.partial(_ROLLOUTS[spec], agent.params)
+        _ROLLOUTS[spec] = jax.jit(jax.vmap(run, axis_name=axis) if members else run)
+    return _ROLLOUTS[spec]
 
 
 def returns(agent: Agent, n: int, key: jax.Array, deterministic: bool, chunk: int | None = None):
     """True returns of n episodes, rolled out `chunk` at a time to bound memory (by default
     4,096 on a GPU, which 1,024 envs leave half idle, and 1,024 elsewhere)."""
-    chunk = chunk or (4096 if jax.default_backend() == "gpu" else 1024)
-    size = min(n, chunk)
-    run = _rollout_fn(agent, size, deterministic, returns_only=True)
-    keys = jax.random.split(key, -(-n // size))
-    return np.concatenate([np.asarray(run(k)) for k in keys])[:n]
+    return returns_of([agent], n, [key], deterministic, chunk)[0]
+
+
+def returns_of(agents: list[Agent], n: int, keys: list, deterministic: bool,
+               chunk: int | None = None, batch: int | None = None) -> list[np.ndarray]:
+    """returns(agents[i], n, keys[i], ...) for each i, the agents (all of one arch) rolled out
+    side by side, vmapped, up to `batch` envs at once (by default 32,768 on a GPU and 1,024
+    elsewhere). One by one, the 240 checkpoints a forty-seed sweep evaluates at last=3 were 480
+    rollouts of 1,000 sequential steps, most too small to fill the GPU. Equal agents with equal
+    keys score equal episodes; against `returns` alone the vmapped arithmetic may round
+    differently."""
+    if len({a.arch for a in agents}) != 1:
+        raise ValueError(f"returns_of: agents of one arch, got {sorted({a.arch for a in agents})}")
+    gpu = jax.default_backend() == "gpu"
+    size = min(n, chunk or (4096 if gpu else 1024))
+    n_chunks = -(-n // size)
+    group = min(len(agents), max(1, (batch or (32768 if gpu else 1024)) // size))
+    run = _rollout_fn(agents[0], size, deterministic, True, group if group > 1 else 0)
+    out = []
+    for g in range(0, len(agents), group):
+        part = agents[g:g + group]
+        ks = [jax.random.split(k, n_chunks) for k in keys[g:g + group]]
+        if group == 1:
+            out.append(np.concatenate([np.asarray(run(part[0].params, k)) for k in ks[0]])[:n])
+            continue
+        pad = group - len(part)  # the last group filled with copies, so one program serves all
+        params = jax.tree.map(lambda *x: jnp.stack(x), *[a.params for a in part + part[-1:] * pad])
+        ks = jnp.stack(ks + ks[-1:] * pad)
+        r = np.concatenate([np.asarray(run(params, ks[:, c])) for c in range(n_chunks)], axis=1)
+        out += list(r[:len(part), :n])
+    return out
 
 
 def sample(agent: Agent, n: int, key: jax.Array, deterministic: bool):
     """n full episodes as NumPy, batch-major and right-padded: (obs, env actions, rewards, lengths)."""
-    ep = _rollout_fn(agent, n, deterministic)(key)
+    ep = _rollout_fn(agent, n, deterministic)(agent.params, key)
     mask = np.asarray(ep.mask).T
     swap = lambda x: np.asarray(x).swapaxes(0, 1)  # noqa: E731  time-major -> batch-major
     return (swap(ep.obs) * mask[..., None], swap(ep.env_action) * mask[..., None],

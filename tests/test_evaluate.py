@@ -66,6 +66,24 @@ def test_agents_of_one_arch_share_a_compiled_rollout_but_not_their_params():
     assert np.array_equal(policies.returns(scaled, 6, key, True), b)
 
 
+def test_agents_rolled_out_side_by_side_score_as_they_do_alone():
+    expert = policies.load(EXPERT)
+    scale = lambda c: expert._replace(params=jax.tree.map(  # noqa: E731
+        lambda x: x * c if jnp.issubdtype(x.dtype, jnp.floating) else x, expert.params))
+    agents, keys = [expert, scale(1.5), expert], [jax.random.PRNGKey(k) for k in (5, 5, 6)]
+    # 6 episodes in chunks of 4, two agents a call: two chunks, and a last group padded
+    together = policies.returns_of(agents, 6, keys, False, chunk=4, batch=8)
+    for agent, key, r in zip(agents, keys, together, strict=True):
+        assert r.shape == (6,)
+        np.testing.assert_allclose(r, policies.returns(agent, 6, key, False, chunk=4), rtol=1e-5)
+    assert not np.allclose(together[0], together[1])
+    assert not np.allclose(together[0], together[2])
+    np.testing.assert_array_equal(policies.returns_of(agents[:1] * 2, 6, keys[:1] * 2, False,
+                                                      chunk=4, batch=8)[1], together[0])
+    with pytest.raises(ValueError, match="one arch"):
+        policies.returns_of([expert, expert._replace(arch=("other",))], 6, keys[:2], False)
+
+
 def test_cli_against_itself_gives_zero_relative_risk(tmp_path, capsys):
     out = tmp_path / "eval.json"
     args = [f"run={EXPERT}", "episodes=20", f"gail={EXPERT}", f"out={out}"]

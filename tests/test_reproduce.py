@@ -59,24 +59,27 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
 
     # last=2: the episodes of checkpoints 2 and 1 (the one max_seconds left), the latest's
     # rolled out with the seed's own key, as with last=1 (4 episodes each: main compiled that size)
+    cfg, ms = sweep.parse([f"resume={work}"])
     member, key = work / "member-01", jax.random.fold_in(jax.random.PRNGKey(12345), 0)
     assert reproduce.last_steps(member, 2) == [2, 1]
-    both = reproduce.member_returns(member, 8, key, last=2)
-    np.testing.assert_array_equal(both[:4], reproduce.member_returns(member, 4, key))
+    both, = reproduce.returns(cfg, ms, work, [8], SHIPPED / "reacher", last=2)
+    latest, = reproduce.returns(cfg, ms, work, [4], SHIPPED / "reacher")
+    np.testing.assert_array_equal(both["rail"][0][:4], latest["rail"][0])
     older_key = jax.random.fold_in(key, 1)
     older = policies.returns(policies.load(member, 1), 4, older_key, False)
-    np.testing.assert_array_equal(both[4:], older)
-    assert not np.array_equal(older, policies.returns(policies.load(member), 4, older_key, False))
+    np.testing.assert_allclose(both["rail"][0][4:], older, rtol=1e-5)
+    assert not np.allclose(older, policies.returns(policies.load(member), 4, older_key, False))
     with pytest.raises(ConfigError, match="holds 2 checkpoints"):
-        reproduce.member_returns(member, 8, key, last=3)
+        reproduce.returns(cfg, ms, work, [8], SHIPPED / "reacher", last=3)
+    with pytest.raises(ConfigError, match="needs at least as many episodes"):
+        reproduce.returns(cfg, ms, work, [1], SHIPPED / "reacher", last=2)
     with pytest.raises(ConfigError, match="no checkpoint of iteration 7"):
         policies.load(member, 7)
 
     # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal episodes
-    cfg, ms = sweep.parse([f"resume={work}"])
     shutil.rmtree(work / "member-01")
     shutil.copytree(work / "member-00", work / "member-01")
-    rets = reproduce.returns(cfg, ms, work, 6, SHIPPED / "reacher")
+    rets, = reproduce.returns(cfg, ms, work, [6], SHIPPED / "reacher")
     np.testing.assert_array_equal(rets["gail"][0], rets["rail"][0])
 
 
