@@ -127,9 +127,10 @@ def returns(agent: Agent, n: int, key: jax.Array, deterministic: bool, chunk: in
 def returns_of(agents: list[Agent], n: int, keys: list, deterministic: bool,
                chunk: int | None = None, batch: int | None = None) -> list[np.ndarray]:
     """returns(agents[i], n, keys[i], ...) for each i, the agents (all of one arch) rolled out
-    side by side, vmapped, up to `batch` envs at once (by default 32,768 on a GPU and 1,024
-    elsewhere). One by one, the 240 checkpoints a forty-seed sweep evaluates at last=3 were 480
-    rollouts of 1,000 sequential steps, most too small to fill the GPU. Equal agents with equal
+    side by side, vmapped, up to `batch` envs at once (by default 16,384 on a GPU and 1,024
+    elsewhere; four Humanoid chunks of 4,096). One by one, the 240 checkpoints a forty-seed
+    sweep evaluates at last=3 were 480 rollouts of 1,000 sequential steps, most too small to
+    fill the GPU. Equal agents with equal
     keys score equal episodes; against `returns` alone the vmapped arithmetic may round
     differently."""
     if len({a.arch for a in agents}) != 1:
@@ -137,7 +138,7 @@ def returns_of(agents: list[Agent], n: int, keys: list, deterministic: bool,
     gpu = jax.default_backend() == "gpu"
     size = min(n, chunk or (4096 if gpu else 1024))
     n_chunks = -(-n // size)
-    group = min(len(agents), max(1, (batch or (32768 if gpu else 1024)) // size))
+    group = min(len(agents), max(1, (batch or (16384 if gpu else 1024)) // size))
     run = _rollout_fn(agents[0], size, deterministic, True, group if group > 1 else 0)
     out = []
     for g in range(0, len(agents), group):
