@@ -12,8 +12,9 @@
 # EVALS (default 50) is brax's number of evaluations over what is left of the run: HalfCheetah's
 # (128 episodes of 1,000 steps, about 6 s on an H100) cost twice its training at 50 over 11M steps.
 # REPRODUCE runs experiments/reproduce.py with those arguments (';' between runs) in the time left (max_seconds set
-# to fit); $OUT/NAME.tgz holds its work directory NAME (work=, default runs/reproduce-ENV; carry
-# it to go on) and, once it has finished, its results (out=, default experiments/results/ENV).
+# to fit); $OUT/NAME.tgz.00, .01, ... (cat them into tar xz) hold its work directory NAME (work=,
+# default runs/reproduce-ENV; carry it to go on) with each member's latest checkpoint, and
+# $OUT/NAME-results.tgz, once it has finished, its results (out=, default experiments/results/ENV).
 # XLA's compiled programs persist in runs/jax-cache, which comes back as $OUT/jax-cache.tgz: carry
 # it to the next call on the same card and its first iteration skips the compile (in each call
 # Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
@@ -79,7 +80,16 @@ for run in "${runs[@]}"; do
     r=${EVAL_RESERVE:-150}
     echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
     timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
-    tar czf "$OUT/$(basename "$work").tgz" "$work" $(ls -d "$res" 2>/dev/null)
+    name=$(basename "$work")
+    [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
+    # the work directory with each member's latest checkpoint only, cut under the 16 MiB a file
+    # that comes back (80 Hopper members hold about 20 MB a checkpoint)
+    { find "$work" -path '*/checkpoints' -prune -o -type f -print
+      for c in $(find "$work" -type d -name checkpoints); do
+          s=$(ls "$c" | grep -E '^[0-9]+$' | sort -n | tail -1)
+          [[ -n $s ]] && find "$c/$s" -type f
+      done; } >/tmp/work-files
+    tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
 echo "== done in $(( $(date +%s) - start ))s"
