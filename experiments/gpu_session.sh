@@ -19,15 +19,18 @@
 # it to the next call on the same card and its first iteration skips the compile (in each call
 # Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
 # cached Reacher run's first iteration took 10 s instead of 28).
-# Needs: the wheels in .whl (see README, GPU), COMMIT set to the commit that was sent.
+# Needs: the wheels in .whl (see README, GPU), or in WHEELS, COMMIT set to the commit that was sent.
 set -u
 start=$(date +%s)
 BUDGET=${BUDGET:-570}
 left() { echo $((BUDGET - ($(date +%s) - start))); }
 
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl || exit
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "${WHEELS:-.whl}"/*.whl || exit
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=.95 \
     JAX_COMPILATION_CACHE_DIR=$PWD/runs/jax-cache
+# a work directory carried as the parts it came back in (runs/carry/NAME.tgz.00, ...), which
+# travel in less of the 64 MiB than its files
+for p in runs/carry/*.tgz.00; do [[ -e $p ]] && { cat "${p%.00}".* | tar xz; }; done
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 
 for item in ${BENCH:-}; do
@@ -82,12 +85,12 @@ for run in "${runs[@]}"; do
     timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
     name=$(basename "$work")
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
-    # the work directory with each member's latest checkpoint only, cut under the 16 MiB a file
-    # that comes back (80 Hopper members hold about 20 MB a checkpoint)
+    # the work directory with each member's latest KEEP (default 1) checkpoints, cut under the
+    # 16 MiB a file that comes back (80 Hopper members hold about 20 MB a checkpoint)
     { find "$work" -path '*/checkpoints' -prune -o -type f -print
       for c in $(find "$work" -type d -name checkpoints); do
-          s=$(ls "$c" | grep -E '^[0-9]+$' | sort -n | tail -1)
-          [[ -n $s ]] && find "$c/$s" -type f
+          s=$(ls "$c" | grep -E '^[0-9]+$' | sort -n | tail -"${KEEP:-1}")
+          for i in $s; do find "$c/$i" -type f; done
       done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
 done
