@@ -31,6 +31,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTI
 # a work directory carried as the parts it came back in (runs/carry/NAME.tgz.00, ...), which
 # travel in less of the 64 MiB than its files
 for p in runs/carry/*.tgz.00; do [[ -e $p ]] && { cat "${p%.00}".* | tar xz; }; done
+rm -rf runs/carry  # a warm machine keeps it, and a later call must not unpack it again
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 
 for item in ${BENCH:-}; do
