@@ -20,6 +20,7 @@
 # Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
 # cached Reacher run's first iteration took 10 s instead of 28).
 # Needs: the wheels in .whl (see README, GPU), or in WHEELS, COMMIT set to the commit that was sent.
+# PARTS=DIR unpacks the work directory parts committed there (experiments/results/reproduce-runs/).
 set -u
 start=$(date +%s)
 BUDGET=${BUDGET:-570}
@@ -29,8 +30,9 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --tar
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=.95 \
     JAX_COMPILATION_CACHE_DIR=$PWD/runs/jax-cache
 # a work directory carried as the parts it came back in (runs/carry/NAME.tgz.00, ...), which
-# travel in less of the 64 MiB than its files
-for p in runs/carry/*.tgz.00; do [[ -e $p ]] && { cat "${p%.00}".* | tar xz; }; done
+# travel in less of the 64 MiB than its files, or committed as parts in the folder PARTS names
+# (only on a cold machine: a warm one's runs/ is newer)
+for p in runs/carry/*.tgz.00 ${PARTS:+"$PARTS"/*.tgz.00}; do [[ -e $p ]] && { cat "${p%.00}".* | tar xz; }; done
 rm -rf runs/carry  # a warm machine keeps it, and a later call must not unpack it again
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 
@@ -77,22 +79,31 @@ for run in "${runs[@]}"; do
     work=${work:-runs/reproduce-$env}
     res=$(sed -n 's/.*\bout=\([^ ]*\).*/\1/p' <<<"$run")
     res=${res:-experiments/results/$env}
+    # members that lag behind the others (a command killed mid-save) train to their iteration
+    # first, or the sweep cannot resume (22 iterations of 54 Hopper members: about 35 s on an
+    # H200 at the 80-member rate, plus a compile of about 50)
+    [[ -f $work/sweep.json ]] && (( $(left) > 300 )) &&
+        timeout $(( $(left) - 250 )) python3 experiments/catch_up.py work="$work"
     t=$(( $(left) - 20 ))
     ((t > 200)) || { echo "skip reproduce $run: ${t}s left"; continue; }
     # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the
-    # rest, EVAL_RESERVE seconds (default 150)
+    # rest, EVAL_RESERVE seconds (default 150). A call that only trains still needs the start
+    # before training (27 s for 80 Hopper members on an H200) and the last save (80 members:
+    # 17-26 s there), or it is killed mid-save.
     r=${EVAL_RESERVE:-150}
     echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
     timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
     name=$(basename "$work")
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
-    # the work directory with each member's latest KEEP (default 1) checkpoints, cut under the
-    # 16 MiB a file that comes back (80 Hopper members hold about 20 MB a checkpoint)
+    # the work directory with the latest KEEP (default 1) checkpoints that every member holds,
+    # cut under the 16 MiB a file that comes back (80 Hopper members hold about 26 MB a
+    # checkpoint): a command killed while saving leaves some members one checkpoint ahead, and
+    # their latest alone would leave no iteration to resume all of them from
+    cs=$(find "$work" -type d -name checkpoints)
+    s=$(for c in $cs; do ls "$c" | grep -E '^[0-9]+$' | sort -u; done | sort -n | uniq -c |
+        awk -v n="$(wc -w <<<"$cs")" '$1 == n {print $2}' | tail -"${KEEP:-1}")
     { find "$work" -path '*/checkpoints' -prune -o -type f -print
-      for c in $(find "$work" -type d -name checkpoints); do
-          s=$(ls "$c" | grep -E '^[0-9]+$' | sort -n | tail -"${KEEP:-1}")
-          for i in $s; do find "$c/$i" -type f; done
-      done; } >/tmp/work-files
+      for c in $cs; do for i in $s; do find "$c/$i" -type f; done; done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache

@@ -3,15 +3,16 @@
 expert on the true return.
 
     python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
-        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [last=K]
-        [key=value ...]
+        [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [until=N]
+        [last=K] [key=value ...]
 
 Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
 from its checkpoints if `work` already holds one, so a long training spans several commands;
 each command trains up to `iterations` and then evaluates. With `max_seconds` a command
 that has not reached `iterations` after S seconds of training checkpoints there and exits
-without evaluating; the same command again goes on. Every agent is evaluated with
-`episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
+without evaluating; the same command again goes on. `until=N` stops the same way at iteration
+N (for a batch that must not stop between two checkpoints it evaluates). Every agent is
+evaluated with `episodes` stochastic rollouts per seed (the paper's 50) and with `many` (how far the paper's
 estimates from 50 trajectories are from the large-sample values); seeds are pooled, and each
 seed is also reported alone (`per_seed`), since training seeds vary more than episodes do,
 and with two or more seeds `across_seeds` gives the per-seed GR's mean and t-interval.
@@ -39,18 +40,18 @@ from rail_jax.config import ConfigError, parse_overrides
 from rail_jax.demos import SHIPPED
 from rail_jax.train import load_demos
 
-OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "last")
+OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "until", "last")
 
 
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
-          command: str):
+          command: str, until: int | None = None):
     if (work / "sweep.json").is_file():
         cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
         cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
-    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds,
-                     command=command) is not None
+    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
+                     until=until) is not None
     return cfg, ms, done
 
 
@@ -249,10 +250,11 @@ def main(argv: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     max_seconds = float(ours["max_seconds"]) if "max_seconds" in ours else None
     command = "python experiments/reproduce.py " + " ".join(argv)
-    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command)
+    until = int(ours["until"]) if "until" in ours else None
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
-        print(f"stopped at iteration {last['iteration']} of {cfg.iterations} after max_seconds; "
+        print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "
               f"the same command again goes on from {work}")
         return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env

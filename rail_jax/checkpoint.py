@@ -26,6 +26,13 @@ def steps(run_dir: str | Path) -> list[int]:
         return sorted(mngr.all_steps())
 
 
+def delete_after(run_dir: str | Path, step: int) -> None:
+    """Removes a run's checkpoints of iterations after `step`."""
+    with manager(run_dir) as mngr:
+        for s in [s for s in mngr.all_steps() if s > step]:
+            mngr.delete(s)
+
+
 def restore(run_dir: str | Path, like, step: int | None = None):
     """The checkpoint of iteration `step` (by default the last one) of a run, shaped like
     `like` (a freshly initialized state, or its jax.eval_shape); None if the run has none."""

@@ -57,11 +57,13 @@ def make_step(cfg: Config, env, expert=None):
 
 
 def run(cfg: Config, ms: list[Member], expert=None, progress=True,
-        max_seconds: float | None = None, command: str | None = None) -> dict | None:
+        max_seconds: float | None = None, command: str | None = None,
+        until: int | None = None) -> dict | None:
     """Trains all members for cfg.iterations; returns (and writes) the summary. With
-    `max_seconds`, stops at the first iteration past that many seconds of this call, saves a
-    checkpoint there and returns None if cfg.iterations is not reached (resume goes on).
-    sweep.json lists each call's iterations with its card, commit (at its start) and `command`."""
+    `max_seconds`, stops at the first iteration past that many seconds of this call, and with
+    `until` at that iteration at the latest; either saves a checkpoint there and returns None
+    if cfg.iterations is not reached (resume goes on). sweep.json lists each call's iterations
+    with its card, commit (at its start) and `command`."""
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = load_demos(cfg)
@@ -78,9 +80,9 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     meta_path.write_text(json.dumps(meta, indent=2))
     step = jax.jit(make_step(cfg, env, expert))
     states = init_states(cfg, env, ms)
-    mngrs = [checkpoint.manager(d) for d in dirs]
     if cfg.resume is not None:
         states = _restore(states, dirs)
+    mngrs = [checkpoint.manager(d) for d in dirs]  # after _restore: a manager caches its steps
     start = int(states.iteration[0])
     t_call = time.time()
     t0 = t_call - max(resume_log(d / "metrics.jsonl", start) for d in dirs)
@@ -89,9 +91,10 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     # while it ran
     started = provenance.record(command or " ".join(sys.argv))
     it = start
-    for it in range(start + 1, cfg.iterations + 1):
+    end = cfg.iterations if until is None else min(until, cfg.iterations)
+    for it in range(start + 1, end + 1):
         states, metrics = step(states)
-        out_of_time = max_seconds is not None and time.time() - t_call > max_seconds
+        stop = it == end or max_seconds is not None and time.time() - t_call > max_seconds
         metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
         wall = time.time() - t0
         # logged and flushed before the checkpoint, so that a command killed at any point
@@ -100,14 +103,14 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
             row = {k: float(v[i]) for k, v in metrics.items()}
             log.write(json.dumps({"iteration": it, **row, "train/wall_s": wall}) + "\n")
             log.flush()
-        if it % cfg.checkpoint_every == 0 or it == cfg.iterations or out_of_time:
+        if it % cfg.checkpoint_every == 0 or stop:
             for i, mngr in enumerate(mngrs):
                 checkpoint.save(mngr, it, _member(states, i))
         if progress:
             steps = metrics["train/env_steps"].sum()
             print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "
                   f"| return {metrics['train/return_mean'].mean():9.2f}", flush=True)
-        if out_of_time:
+        if stop:
             break
     for log in logs:
         log.close()
@@ -127,10 +130,21 @@ def _member(states, i: int):
 
 
 def _restore(states, dirs: list[Path]):
-    """Every member's last checkpoint, stacked; all members must have one."""
-    restored = [checkpoint.restore(d, _member(states, i)) for i, d in enumerate(dirs)]
-    if any(r is None for r in restored):
-        raise ConfigError(f"resume: {dirs[restored.index(None)]} holds no checkpoint")
+    """Every member's checkpoint of the last iteration that all of them hold, stacked. A
+    command killed while it saved leaves some members one checkpoint ahead (on an H200, 54 of
+    80 Hopper members lacked the last one); those newer ones are deleted, since the resumed
+    run trains those iterations again and would save them anew."""
+    held = [checkpoint.steps(d) for d in dirs]
+    if not all(held):
+        raise ConfigError(f"resume: {dirs[[bool(h) for h in held].index(False)]} holds no checkpoint")
+    common = set.intersection(*map(set, held))
+    if not common:
+        raise ConfigError(f"resume: no iteration is checkpointed in every member of {dirs[0].parent}; "
+                          "experiments/catch_up.py trains the lagging ones to the others'")
+    step = max(common)
+    for d in dirs:
+        checkpoint.delete_after(d, step)
+    restored = [checkpoint.restore(d, _member(states, i), step) for i, d in enumerate(dirs)]
     return jax.tree.map(lambda *x: jnp.stack(x), *restored)
 
 

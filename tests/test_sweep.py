@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import jax
@@ -81,7 +82,14 @@ def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos,
     log.write_text(log.read_text() + json.dumps({"iteration": 2, "train/wall_s": 1e6}) + "\n")
     cfg, ms2 = sweep.parse([f"resume={split}", "iterations=4"])
     assert ms2 == ms and cfg.iterations == 4
+    # until=3: iterations 2 and 3, checkpointed at 2 (checkpoint_every) and 3 (where it stops)
+    assert sweep.run(cfg, ms2, demos, progress=False, until=3) is None
+    assert [checkpoint.steps(split / f"member-{i:02d}") for i in range(2)] == [[1, 2, 3]] * 2
+    # as if killed while saving 3: member 01 is one checkpoint ahead, so both go on from 2
+    shutil.rmtree(split / "member-00" / "checkpoints" / "3")
     assert sweep.run(cfg, ms2, demos, progress=False) is not None
+    segments = json.loads((split / "sweep.json").read_text())["segments"]
+    assert [seg["iterations"] for seg in segments] == ["1-1", "2-3", "3-4"]
     for i in range(2):
         a, b = ([json.loads(x) for x in (d / f"member-{i:02d}" / "metrics.jsonl").open()]
                 for d in (whole, split))
