@@ -81,29 +81,37 @@ for run in "${runs[@]}"; do
     res=${res:-experiments/results/$env}
     # members that lag behind the others (a command killed mid-save) train to their iteration
     # first, or the sweep cannot resume (22 iterations of 54 Hopper members: about 35 s on an
-    # H200 at the 80-member rate, plus a compile of about 50)
-    [[ -f $work/sweep.json ]] && (( $(left) > 300 )) &&
-        timeout $(( $(left) - 250 )) python3 experiments/catch_up.py work="$work"
+    # H200 at the 80-member rate, plus a compile of about 50); it may take all but the packing's
+    # time, since the reproduce cannot start without it
+    [[ -f $work/sweep.json ]] && (( $(left) > 150 )) &&
+        timeout $(( $(left) - 40 )) python3 experiments/catch_up.py work="$work"
     t=$(( $(left) - 20 ))
-    ((t > 200)) || { echo "skip reproduce $run: ${t}s left"; continue; }
-    # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs the
-    # rest, EVAL_RESERVE seconds (default 150). A call that only trains still needs the start
-    # before training (27 s for 80 Hopper members on an H200) and the last save (80 members:
-    # 17-26 s there), or it is killed mid-save.
-    r=${EVAL_RESERVE:-150}
-    echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
-    timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
+    if ((t > 200)); then
+        # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs
+        # the rest, EVAL_RESERVE seconds (default 150). A call that only trains still needs the
+        # start before training (27 s for 80 Hopper members on an H200) and the last save (80
+        # members: 17-26 s there), or it is killed mid-save.
+        r=${EVAL_RESERVE:-150}
+        echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
+        timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
+    else
+        echo "skip reproduce $run: ${t}s left"
+    fi
     name=$(basename "$work")
+    [[ -d $work ]] || continue
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
     # the work directory with the latest KEEP (default 1) checkpoints that every member holds,
     # cut under the 16 MiB a file that comes back (80 Hopper members hold about 26 MB a
     # checkpoint): a command killed while saving leaves some members one checkpoint ahead, and
     # their latest alone would leave no iteration to resume all of them from
-    cs=$(find "$work" -type d -name checkpoints)
+    # (a catch-up killed midway leaves its own folder, whose members are not the sweep's); with
+    # no common iteration at all, every checkpoint goes, so that nothing trained is lost
+    cs=$(find "$work" -path "$work/catch-up" -prune -o -type d -name checkpoints -print)
     s=$(for c in $cs; do ls "$c" | grep -E '^[0-9]+$' | sort -u; done | sort -n | uniq -c |
         awk -v n="$(wc -w <<<"$cs")" '$1 == n {print $2}' | tail -"${KEEP:-1}")
-    { find "$work" -path '*/checkpoints' -prune -o -type f -print
-      for c in $cs; do for i in $s; do find "$c/$i" -type f; done; done; } >/tmp/work-files
+    [[ -n $s ]] || s=$(for c in $cs; do ls "$c" | grep -E '^[0-9]+$'; done | sort -u)
+    { find "$work" -path "$work/catch-up" -prune -o -path '*/checkpoints' -prune -o -type f -print
+      for c in $cs; do for i in $s; do [[ -d $c/$i ]] && find "$c/$i" -type f; done; done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
