@@ -104,8 +104,11 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
             log.write(json.dumps({"iteration": it, **row, "train/wall_s": wall}) + "\n")
             log.flush()
         if it % cfg.checkpoint_every == 0 or stop:
+            # one transfer of the stacked state, not one per member and leaf: 80 Hopper members'
+            # saves took 17-26 s on an H200, and on this CPU 6.5 s against 4.1 s from the host
+            host = jax.device_get(states)
             for i, mngr in enumerate(mngrs):
-                checkpoint.save(mngr, it, _member(states, i))
+                checkpoint.save(mngr, it, _member(host, i))
         if progress:
             steps = metrics["train/env_steps"].sum()
             print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "
