@@ -19,7 +19,10 @@ and with two or more seeds `across_seeds` gives the per-seed GR's mean and t-int
 With `last=K` each imitator's episodes come from its last K checkpoints (the episodes split
 evenly, the latest taking any remainder first): a seed's GR then describes where its training
 levelled off rather than one checkpoint, whose own GR moves by tens of points between
-checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500).
+checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500). Those K checkpoints
+are the evaluation window (`window`): a command that may stop itself (max_seconds or until)
+stops at the window's first iteration if it starts before it, and one inside the window must
+not stop short of `iterations` (`window_until` says why).
 Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
 (Figure 3).
 """
@@ -43,13 +46,51 @@ from rail_jax.train import load_demos
 OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "until", "last")
 
 
+def window(iterations: int, every: int, last: int) -> list[int]:
+    """The iterations of the checkpoints a `last=K` evaluation pools when no command stopped
+    among them: `iterations` and the K − 1 multiples of `every` before it."""
+    return sorted([iterations, *range(every * ((iterations - 1) // every), 0, -every)][:last])
+
+
+def window_until(start: int, held: list[int], win: list[int], iterations: int,
+                 until: int | None, max_seconds: float | None) -> int | None:
+    """The `until` to train with, so that the evaluation pools the window's checkpoints: a
+    stop inside the window leaves a checkpoint of its own among the last K (orbax keeps three
+    a member, and a device call packs only the latest), so a command that may stop itself
+    (max_seconds or until) and starts before the window stops at its first iteration, and the
+    window trains in one command. A work directory already inside the window must hold the
+    window's checkpoints up to its latest and no other there."""
+    if len(win) < 2 or start >= iterations:
+        return until
+    first = win[0]
+    if start < first:
+        stops = until is not None or max_seconds is not None
+        return (first if until is None else min(until, first)) if stops else until
+    inside = [s for s in held if s >= first]
+    if inside != [s for s in win if s <= start]:
+        raise ConfigError(f"the work directory holds checkpoints {inside} of the evaluation window "
+                          f"{win}; it needs {[s for s in win if s <= start]}: go on from a copy "
+                          f"at iteration {first}")
+    if until is not None and until < iterations:
+        raise ConfigError(f"until={until} stops inside the evaluation window {win}, which must "
+                          f"train in one command")
+    return until
+
+
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
-          command: str, until: int | None = None):
+          command: str, until: int | None = None, last: int = 1):
     if (work / "sweep.json").is_file():
         cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
         cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
+    if last > 1:
+        held = checkpoint.steps(work / "member-00") if (work / "member-00").is_dir() else []
+        win = window(cfg.iterations, cfg.checkpoint_every, last)
+        asked, until = until, window_until(held[-1] if held else 0, held, win, cfg.iterations,
+                                           until, max_seconds)
+        if until != asked:
+            print(f"stops at iteration {until}: the evaluation window {win} trains in one command")
     done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
                      until=until) is not None
     return cfg, ms, done
@@ -251,7 +292,7 @@ def main(argv: list[str]) -> int:
     max_seconds = float(ours["max_seconds"]) if "max_seconds" in ours else None
     command = "python experiments/reproduce.py " + " ".join(argv)
     until = int(ours["until"]) if "until" in ours else None
-    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until)
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until, n_last)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "
