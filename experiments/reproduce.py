@@ -23,16 +23,19 @@ checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500). Those 
 are the evaluation window (`window`): a command that may stop itself (max_seconds or until)
 stops at the window's first iteration if it starts before it, and one inside the window must
 not stop short of `iterations` (`window_until` says why).
-Writes out/table.json, out/table.md, out/histogram.png (Figure 1) and out/training.png
-(Figure 3).
+The returns are kept in work/eval-cache as they are computed (`cached`), so an evaluation
+that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
+out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import sys
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -104,14 +107,47 @@ def last_steps(run_dir: Path, last: int) -> list[int]:
     return steps
 
 
-def returns(cfg, ms, work: Path, counts: list[int], expert_dir: Path, last: int = 1) -> list[dict]:
+def fingerprint(*parts) -> str:
+    """A digest of arrays and plain values: what a cached rollout's returns depend on."""
+    h = hashlib.sha256()
+    for p in parts:
+        for x in jax.tree.leaves(p):
+            a = np.asarray(x)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()[:20]
+
+
+def cached(cache: Path | None, key: str, compute, used: list) -> np.ndarray:
+    """compute()'s array, kept in cache/KEY.npy with the card that computed it in KEY.json and
+    read back there: an evaluation cut off by a device call's time limit goes on where it
+    stopped. The key digests everything the returns depend on (the policies' parameters, the
+    episode count and the random keys), so a retrained or replaced checkpoint never reads
+    another's returns. Records the provenance of each array it hands out in `used`."""
+    if cache is None:
+        return compute()
+    path = cache / f"{key}.npy"
+    if not path.is_file():
+        r = np.asarray(compute())
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / f"{key}.json").write_text(json.dumps(provenance.record("")))
+        np.save(cache / f"{key}.tmp.npy", r)
+        os.replace(cache / f"{key}.tmp.npy", path)  # a kill mid-save leaves no half file
+    info = json.loads((cache / f"{key}.json").read_text())
+    used.append({k: info[k] for k in ("card", "jax", "commit", "date")})
+    return np.load(path)
+
+
+def returns(cfg, ms, work: Path, counts: list[int], expert_dir: Path, last: int = 1,
+            cache: Path | None = None, used: list | None = None) -> list[dict]:
     """For each n in counts, true returns of n episodes: the expert's (n × seeds) and, per seed,
     GAIL's and RAIL's, split evenly over their last `last` checkpoints. A seed's latest
     checkpoint rolls out with the seed's key itself (so last=1 is its last checkpoint's n
     episodes) and its j-th older one with fold_in(key, j); GAIL and RAIL of one seed share
     those keys (common random numbers), so their difference is the policies' alone: two equal
     policies score equal episodes. Each checkpoint loads once, and all members' j-th
-    checkpoints roll out side by side."""
+    checkpoints roll out side by side, as one `cached` array (per count and j) in `cache`."""
+    used = [] if used is None else used
     key = jax.random.PRNGKey(12345)
     seeds = sorted({m.seed for m in ms})
     expert = policies.load(expert_dir)
@@ -124,12 +160,15 @@ def returns(cfg, ms, work: Path, counts: list[int], expert_dir: Path, last: int 
             raise ConfigError(f"last={last} needs at least as many episodes, got {n}")
         per = [[] for _ in ms]
         for j, part in enumerate(np.array_split(np.arange(n), last)):
-            rets = policies.returns_of([a[j] for a in agents], len(part),
-                                       [k if j == 0 else jax.random.fold_in(k, j) for k in keys],
-                                       False)
+            ks = [k if j == 0 else jax.random.fold_in(k, j) for k in keys]
+            ags = [a[j] for a in agents]
+            rets = cached(cache, fingerprint("members", len(part), ks, [a.params for a in ags]),
+                          partial(policies.returns_of, ags, len(part), ks, False), used)
             for p, r in zip(per, rets, strict=True):
                 p.append(r)
-        t = {"expert": policies.returns(expert, n * len(seeds), key, False)}
+        m = n * len(seeds)
+        t = {"expert": cached(cache, fingerprint("expert", m, key, expert.params),
+                              partial(policies.returns, expert, m, key, False), used)}
         for name, is_gail in (("gail", True), ("rail", False)):
             t[name] = {m.seed: np.concatenate(p) for m, p in zip(ms, per, strict=True)
                        if (m.lambda_cvar == 0.0) == is_gail}
@@ -300,7 +339,8 @@ def main(argv: list[str]) -> int:
         return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
     steps = last_steps(work / "member-00", n_last)
-    rets, rets_many = returns(cfg, ms, work, [n, many], expert_dir, n_last)
+    used: list = []
+    rets, rets_many = returns(cfg, ms, work, [n, many], expert_dir, n_last, work / "eval-cache", used)
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
     activity = cvar_activity(work, ms)
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
@@ -311,6 +351,8 @@ def main(argv: list[str]) -> int:
               "expert_trajectories": cfg.expert_trajectories, "expert_dir": os.path.relpath(expert_dir),
               "train_seconds": last["train/wall_s"],
               "training": json.loads((work / "sweep.json").read_text()).get("segments", []),
+              # where the rollouts ran: one command's card, or several where calls shared it
+              "evaluation": [dict(u) for u in sorted({tuple(sorted(u.items())) for u in used})],
               **provenance.record(command),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))

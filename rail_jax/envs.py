@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 from brax import envs as brax_envs
@@ -43,12 +44,14 @@ def task(name: str) -> Task:
     return TASKS[name]
 
 
+@functools.cache
 def make(name: str):
     """The Brax environment of a task, on the MJX backend, without wrappers.
 
     Episodes are cut at the task's length by the rollout itself, so no
     EpisodeWrapper or AutoResetWrapper is applied. The expert and the imitator of a task
-    share its solver settings.
+    share its solver settings. Brax's envs are pure functions of their arguments, so one object
+    a task serves every caller, and what is derived from it (observation_size) is kept.
     """
     t = task(name)
     env = brax_envs.get_environment(t.brax_name, backend="mjx")
@@ -59,9 +62,12 @@ def make(name: str):
     return env
 
 
+@functools.cache
 def observation_size(env) -> int:
     """env.observation_size, from the shapes alone. brax's property resets the env eagerly on
     every read, and on the CPU each such reset keeps about 190 memory mappings for good:
     evaluating a sweep's 120 checkpoints passed Linux's limit of 65,530 and LLVM then failed
-    with "Cannot allocate memory"."""
+    with "Cannot allocate memory". Kept per env: each trace of the MJX reset takes about 1.3 s,
+    and restoring a checkpoint needs two, so loading the 240 checkpoints a forty-seed sweep
+    evaluates spent over ten minutes on an H200 before its first rollout."""
     return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]

@@ -27,8 +27,17 @@ def test_observation_size_is_brax_s_without_its_eager_reset(reacher):
     count = lambda: len(maps.read_text().splitlines())  # noqa: E731
     before = count()
     for _ in range(5):
-        envs.observation_size(reacher)
+        envs.observation_size.__wrapped__(reacher)  # uncached, to count its own mappings
     assert count() - before < 50  # brax's property kept about 190 more on every read
+
+
+def test_observation_size_is_kept_per_env():
+    env = envs.make("reacher")
+    assert envs.make("reacher") is env
+    envs.observation_size(env)
+    with pytest.MonkeyPatch.context() as m:  # a second trace of the reset would raise
+        m.setattr(env, "reset", lambda *a: pytest.fail("traced the reset again"))
+        assert envs.observation_size(env) == 11
 
 
 def test_table1_presets():

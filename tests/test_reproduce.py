@@ -20,7 +20,7 @@ reproduce = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(reproduce)
 
 
-def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
+def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch):
     work, out = tmp_path / "work", tmp_path / "out"
     argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "iterations=2",
             f"work={work}", f"out={out}"]
@@ -51,6 +51,7 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
         assert set(tab["per_seed"]) == {"0"}
         assert {"gail", "rail", "gr_var", "gr_cvar"} == set(tab["per_seed"]["0"])
     assert "Per seed" in (out / "table.md").read_text()
+    assert [set(e) for e in t["evaluation"]] == [{"card", "jax", "commit", "date"}]
     act = t["cvar_activity"]["0"]  # RAIL's only; ν starts at 0 above every R ≤ 0: no weights yet
     assert act["active_iterations"] == 0 and act["last_active"] is None
     last = json.loads(rows[-1])
@@ -76,11 +77,37 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path):
     with pytest.raises(ConfigError, match="no checkpoint of iteration 7"):
         policies.load(member, 7)
 
-    # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal episodes
+    # main's returns, read back from its cache without a rollout, are what a rollout gives
+    cache, fresh = work / "eval-cache", reproduce.returns(cfg, ms, work, [4, 8], SHIPPED / "reacher")
+    assert len(list(cache.glob("*.npy"))) == 4  # members and expert, at 4 and at 8 episodes
+    with monkeypatch.context() as m:
+        m.setattr(policies, "returns_of", lambda *a, **k: pytest.fail("rolled out again"))
+        again = reproduce.returns(cfg, ms, work, [4, 8], SHIPPED / "reacher", cache=cache)
+    for f, a in zip(fresh, again, strict=True):
+        np.testing.assert_array_equal(f["expert"], a["expert"])
+        for agent in ("gail", "rail"):
+            np.testing.assert_array_equal(f[agent][0], a[agent][0])
+
+    # GAIL and RAIL of a seed roll out with the same random numbers: equal policies, equal
+    # episodes; a replaced checkpoint is not served the returns cached for the one it replaced
     shutil.rmtree(work / "member-01")
     shutil.copytree(work / "member-00", work / "member-01")
-    rets, = reproduce.returns(cfg, ms, work, [6], SHIPPED / "reacher")
-    np.testing.assert_array_equal(rets["gail"][0], rets["rail"][0])
+    for c in (None, cache):
+        rets, = reproduce.returns(cfg, ms, work, [4], SHIPPED / "reacher", cache=c)
+        np.testing.assert_array_equal(rets["gail"][0], rets["rail"][0])
+    np.testing.assert_array_equal(rets["gail"][0], fresh[0]["gail"][0])
+
+
+def test_cached_computes_once_per_key(tmp_path):
+    calls, used = [], []
+    compute = lambda: calls.append(1) or np.arange(3.0)  # noqa: E731
+    for key in ("a", "a", "b"):
+        np.testing.assert_array_equal(reproduce.cached(tmp_path, key, compute, used), np.arange(3.0))
+    assert len(calls) == 2 and len(used) == 3 and not list(tmp_path.glob("*.tmp.npy"))
+    assert used[0]["card"] == jax.devices()[0].device_kind
+    assert reproduce.fingerprint("x", 3, [np.ones(2)]) == reproduce.fingerprint("x", 3, [np.ones(2)])
+    assert reproduce.fingerprint("x", 3, [np.ones(2)]) != reproduce.fingerprint("x", 3, [np.zeros(2)])
+    assert reproduce.fingerprint("x", 3) != reproduce.fingerprint("x", 4)
 
 
 def test_cvar_activity_counts_iterations_with_weights(tmp_path):
