@@ -30,6 +30,8 @@ from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_ove
 from rail_jax.train import load_demos, resume_log
 
 MEMBERS = "members"  # the vmapped axis of a sweep
+# marks a work directory whose checkpoints hold only what rollouts read (experiments/eval_pack.py)
+EVAL_ONLY = "eval-only.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +86,10 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         states = _restore(states, dirs)
     mngrs = [checkpoint.manager(d) for d in dirs]  # after _restore: a manager caches its steps
     start = int(states.iteration[0])
+    end = cfg.iterations if until is None else min(until, cfg.iterations)
+    if start < end and (out / EVAL_ONLY).is_file():
+        raise ConfigError(f"{out} is an evaluation pack (its discriminators and critics are "
+                          f"zeroed); train from the work directory it was packed from")
     t_call = time.time()
     t0 = t_call - max(resume_log(d / "metrics.jsonl", start) for d in dirs)
     logs = [open(d / "metrics.jsonl", "a") for d in dirs]
@@ -91,7 +97,6 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     # while it ran
     started = provenance.record(command or " ".join(sys.argv))
     it = start
-    end = cfg.iterations if until is None else min(until, cfg.iterations)
     for it in range(start + 1, end + 1):
         states, metrics = step(states)
         stop = it == end or max_seconds is not None and time.time() - t_call > max_seconds

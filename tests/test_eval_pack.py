@@ -1,0 +1,63 @@
+"""experiments/eval_pack.py: a pack evaluates exactly as the work directory it came from, holds
+none of what training needs beyond the policy, and cannot be trained from."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from rail_jax import checkpoint, policies, sweep
+from rail_jax.config import Config, ConfigError
+from rail_jax.demos import SHIPPED
+from rail_jax.train import load_demos
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).parents[1] / "experiments" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+eval_pack, reproduce = _load("eval_pack"), _load("reproduce")
+
+
+def test_pack_rolls_out_as_the_original_and_refuses_training(tmp_path):
+    work, out = tmp_path / "work", tmp_path / "pack"
+    cfg = Config(env="reacher", num_envs=4, iterations=3, value_steps=1, checkpoint_every=1,
+                 out=str(work)).resolved()
+    ms = sweep.members([0.0, 0.25], [0.9], [0])
+    assert sweep.run(cfg, ms, load_demos(cfg), progress=False)
+    assert eval_pack.main([f"work={work}", "steps=2,3", f"out={out}"]) == 0
+    assert eval_pack.main([f"work={work}", "steps=2,3", f"out={out}"]) == 2  # exists
+    assert eval_pack.main([f"work={work}", "steps=4", f"out={tmp_path / 'other'}"]) == 2
+    assert json.loads((out / sweep.EVAL_ONLY).read_text())["steps"] == [2, 3]
+
+    for i in range(2):
+        member, packed = work / f"member-{i:02d}", out / f"member-{i:02d}"
+        assert checkpoint.steps(packed) == [2, 3]
+        for s in (2, 3):
+            a, b = policies.load(member, s).params, policies.load(packed, s).params
+            for f in ("policy", "norm", "nu", "hp"):
+                jax.tree.map(np.testing.assert_array_equal, getattr(a, f), getattr(b, f))
+            for f in eval_pack.ZEROED:
+                assert all(not np.any(x) for x in jax.tree.leaves(getattr(b, f)))
+                assert any(np.any(x) for x in jax.tree.leaves(getattr(a, f)))
+
+    # the evaluation's returns, over both checkpoints of each member, are the original's
+    cfg_w, ms_w = sweep.parse([f"resume={work}"])
+    cfg_p, ms_p = sweep.parse([f"resume={out}"])
+    want, = reproduce.returns(cfg_w, ms_w, work, [4], SHIPPED / "reacher", last=2)
+    got, = reproduce.returns(cfg_p, ms_p, out, [4], SHIPPED / "reacher", last=2)
+    for agent in ("gail", "rail"):
+        np.testing.assert_array_equal(want[agent][0], got[agent][0])
+
+    # a pack at its last iteration resumes to nothing (the evaluation's path); training refuses
+    assert sweep.run(cfg_p, ms_p, load_demos(cfg_p), progress=False)
+    more, ms_more = sweep.parse([f"resume={out}", "iterations=4"])
+    with pytest.raises(ConfigError, match="evaluation pack"):
+        sweep.run(more, ms_more, load_demos(more), progress=False)
