@@ -10,8 +10,9 @@ so the copy's policies roll out exactly as the original's (a rollout reads nothi
 its checkpoints still restore as a TrainState. Zeros compress to nothing: one iteration's
 checkpoints of 80 Hopper members take 4.7 MB compressed instead of 25.7, so their window of
 three and the logs (20.5 MB) fit in one call beside the lean wheels. Configs, logs, sweep.json
-and eval-cache are copied as they are. The copy is marked (`eval-only.json`), and `rail_jax.sweep` refuses to train
-from it: a zeroed discriminator would train on silently. The original stays the record.
+and eval-cache are copied as they are. The copy is marked (`eval-only.json`), and
+`rail_jax.sweep` refuses to train from it: a zeroed discriminator would train on silently.
+The original stays the record.
 """
 
 from __future__ import annotations
@@ -66,11 +67,7 @@ def main(argv: list[str]) -> int:
     if set(args) != {"work", "steps", "out"}:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
-    try:
-        pack(Path(args["work"]), [int(s) for s in args["steps"].split(",")], Path(args["out"]))
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    pack(Path(args["work"]), [int(s) for s in args["steps"].split(",")], Path(args["out"]))
     print(f"packed {args['work']} (iterations {args['steps']}) into {args['out']}")
     return 0
 

@@ -33,8 +33,11 @@ def test_pack_rolls_out_as_the_original_and_refuses_training(tmp_path):
     ms = sweep.members([0.0, 0.25], [0.9], [0])
     assert sweep.run(cfg, ms, load_demos(cfg), progress=False)
     assert eval_pack.main([f"work={work}", "steps=2,3", f"out={out}"]) == 0
-    assert eval_pack.main([f"work={work}", "steps=2,3", f"out={out}"]) == 2  # exists
-    assert eval_pack.main([f"work={work}", "steps=4", f"out={tmp_path / 'other'}"]) == 2
+    with pytest.raises(ConfigError, match="exists"):
+        eval_pack.main([f"work={work}", "steps=2,3", f"out={out}"])
+    with pytest.raises(ConfigError, match=r"no checkpoint of iterations \[4\]"):
+        eval_pack.main([f"work={work}", "steps=3,4", f"out={tmp_path / 'other'}"])
+    assert eval_pack.main([f"work={work}", f"out={tmp_path / 'other'}"]) == 2  # usage
     assert json.loads((out / sweep.EVAL_ONLY).read_text())["steps"] == [2, 3]
 
     for i in range(2):
