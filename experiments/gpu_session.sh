@@ -21,6 +21,8 @@
 # cached Reacher run's first iteration took 10 s instead of 28).
 # Needs: the wheels in .whl (see README, GPU), or in WHEELS, COMMIT set to the commit that was sent.
 # PARTS=DIR unpacks the work directory parts committed there (experiments/results/reproduce-runs/).
+# PACK=STEPS also returns those checkpoints of each run as an evaluation pack (see below); with
+# evaluate=false in REPRODUCE, a call that trains a batch's window leaves its evaluation to the next.
 set -u
 start=$(date +%s)
 BUDGET=${BUDGET:-570}
@@ -113,6 +115,16 @@ for run in "${runs[@]}"; do
     { find "$work" -path "$work/catch-up" -prune -o -path '*/checkpoints' -prune -o -type f -print
       for c in $cs; do for i in $s; do [[ -d $c/$i ]] && find "$c/$i" -type f; done; done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
+    # PACK=450,475,500: those checkpoints of every member as an evaluation pack (eval_pack.py),
+    # $OUT/NAME-pack.tgz.00, ..., which unpacks as the work directory: a large batch's window
+    # (80 Walker2d members: 3 x 27 MB) does not come back otherwise, and the machine that
+    # trained it is gone before the next call (one checkpoint of 80 members: 26 s on the 2-core CPU)
+    if [[ -n ${PACK:-} ]]; then
+        rm -rf runs/pack/"$name"
+        python3 experiments/eval_pack.py work="$work" steps="$PACK" out=runs/pack/"$name" &&
+            tar czf - --transform "s|^runs/pack/$name|$work|" runs/pack/"$name" |
+            split -b 15M -d - "$OUT/$name-pack.tgz."
+    fi
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
 echo "== done in $(( $(date +%s) - start ))s"

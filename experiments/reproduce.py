@@ -4,7 +4,7 @@ expert on the true return.
 
     python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
         [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [until=N]
-        [last=K] [key=value ...]
+        [last=K] [evaluate=false] [key=value ...]
 
 Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
 from its checkpoints if `work` already holds one, so a long training spans several commands;
@@ -25,7 +25,10 @@ stops at the window's first iteration if it starts before it, and one inside the
 not stop short of `iterations` (`window_until` says why).
 The returns are kept in work/eval-cache as they are computed (`cached`), so an evaluation
 that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
-out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3).
+out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3). `evaluate=false`
+trains to `iterations` and stops there: a device call that trains a large batch's window has no
+time left to evaluate it, and its checkpoints leave as an evaluation pack (experiments/eval_pack.py)
+for the next call.
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ from rail_jax.config import ConfigError, parse_overrides
 from rail_jax.demos import SHIPPED
 from rail_jax.train import load_demos
 
-OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "until", "last")
+OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "until", "last", "evaluate")
 
 
 def window(iterations: int, every: int, last: int) -> list[int]:
@@ -325,6 +328,11 @@ def main(argv: list[str]) -> int:
     env = parse_overrides(rest).env
     seeds, n, many, n_last = (int(ours.get(k, d)) for k, d in (("seeds", 3), ("episodes", 50),
                                                               ("many", 10_000), ("last", 1)))
+    if min(n, many) < n_last:  # before training, which an evaluation refused afterwards wastes
+        raise ConfigError(f"last={n_last} needs at least as many episodes, got episodes={n} many={many}")
+    evaluate_after = ours.get("evaluate", "true").lower()
+    if evaluate_after not in ("true", "false"):
+        raise ConfigError(f"evaluate: expected true or false, got {ours['evaluate']!r}")
     work = Path(ours.get("work", f"runs/reproduce-{env}"))
     out = Path(ours.get("out", f"experiments/results/{env}"))
     out.mkdir(parents=True, exist_ok=True)
@@ -336,6 +344,10 @@ def main(argv: list[str]) -> int:
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "
               f"the same command again goes on from {work}")
+        return 0
+    if evaluate_after == "false":
+        print(f"trained to iteration {cfg.iterations}; evaluate=false: the same command without it "
+              f"evaluates {work}")
         return 0
     expert_dir = Path(cfg.expert).parent if cfg.expert else SHIPPED / env
     steps = last_steps(work / "member-00", n_last)

@@ -29,6 +29,9 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch)
     for member in ("member-00", "member-01"):  # GAIL and RAIL, seed 0
         rows = (work / member / "metrics.jsonl").read_text().splitlines()
         assert [json.loads(r)["iteration"] for r in rows] == [1]
+    # evaluate=false trains to the end and leaves the evaluation to the same command without it
+    assert reproduce.main(argv + ["evaluate=false"]) == 0
+    assert not (out / "table.json").exists() and not (work / "eval-cache").exists()
     assert reproduce.main(argv) == 0
     t = json.loads((out / "table.json").read_text())
     for agent in ("expert", "gail", "rail"):
@@ -41,8 +44,9 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch)
     assert t["seeds"] == [0] and t["episodes"] == 4 and t["iterations"] == 2
     assert t["lambda_cvar"] == 0.25  # Table 1's for Reacher
     assert [seg["iterations"] for seg in t["training"]] == ["1-1", "2-2"]
-    assert all({"card", "commit", "date"} <= set(seg) and "max_seconds=0" in seg["command"]
-               for seg in t["training"][:1])
+    assert all({"card", "commit", "date"} <= set(seg) for seg in t["training"])
+    assert ["max_seconds=0" in seg["command"] for seg in t["training"]] == [True, False]
+    assert "evaluate=false" in t["training"][1]["command"]
     rows = (work / "member-01" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(r)["iteration"] for r in rows] == [1, 2]
     for f in ("table.md", "histogram.png", "training.png"):
@@ -187,3 +191,14 @@ def test_train_reads_the_window_from_the_run(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"needs \[4\]"):  # 5 lies inside [4, 6, 8]; 4 is gone
         reproduce.train(argv, "reacher", 1, work, 10.0, "test", None, 3)
     assert len(asked) == 2
+
+
+@pytest.mark.parametrize("args, match", [
+    (["episodes=2", "last=3"], "last=3 needs at least as many episodes"),
+    (["many=2", "last=3"], "last=3 needs at least as many episodes"),
+    (["evaluate=no"], "evaluate: expected true or false"),
+])
+def test_main_refuses_bad_arguments_before_training(tmp_path, monkeypatch, args, match):
+    monkeypatch.setattr(reproduce.sweep, "run", lambda *a, **kw: pytest.fail("trained"))
+    with pytest.raises(ConfigError, match=match):
+        reproduce.main(["env=reacher", f"work={tmp_path / 'w'}", f"out={tmp_path / 'o'}", *args])
