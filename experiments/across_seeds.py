@@ -1,7 +1,7 @@
 """GR-VaR and GR-CVaR across training seeds for every committed reproduction.
 
     python experiments/across_seeds.py [results=experiments/results] [out=experiments/results/across-seeds]
-        [join=A+B[,C+D ...]]
+        [join=A+B[,C+D ...]] [holm=A,B[,C ...]]
 
 Each `table.json` pools its seeds and bootstraps episodes, so its intervals hold the luck of
 the evaluation episodes but not of training. This reads each table's per-seed GR at its
@@ -14,6 +14,10 @@ committed tables only; nothing is rolled out again.
 experiment (its config but for the seed, the evaluated iterations, the episode count) trained
 and evaluated again on other seeds, so a replication narrows the interval over seeds. It has no
 pooled figure, since the tables keep no episodes to pool.
+
+`holm=A,B,C` adds Holm's adjustment of those rows' one-sided p-values (`holm`): each task's
+row tests the paper's claim for that task, and the pre-registered batches (Hopper, Walker2d,
+HalfCheetah) report the adjustment over the tasks tested so far.
 """
 
 from __future__ import annotations
@@ -71,7 +75,29 @@ def join(tables: dict, names: list[str]) -> dict:
             "across_seeds": {k: evaluate.across_runs(v) for k, v in per.items()}}
 
 
-def markdown(rows: dict) -> str:
+def holm(ps: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjusted p-values: a hypothesis's is the smallest level at which Holm's
+    procedure (reject the k-th smallest p while it is at most level / (m − k + 1)) rejects it,
+    which bounds the chance of any false rejection among the m by that level."""
+    adjusted, running = {}, 0.0
+    for k, name in enumerate(sorted(ps, key=ps.get)):
+        running = max(running, min(1.0, (len(ps) - k) * ps[name]))
+        adjusted[name] = running
+    return adjusted
+
+
+def holm_rows(rows: dict, names: list[str]) -> dict:
+    if len(names) < 2:
+        raise ValueError(f"holm: {','.join(names)} names one row; adjust over two or more")
+    missing = [n for n in names if n not in rows]
+    if missing:
+        raise ValueError(f"holm: no row named {', '.join(missing)}")
+    return {"runs": names, "figure": "gr_cvar",
+            **{t: holm({n: rows[n]["across_seeds"]["gr_cvar"][t] for n in names})
+               for t in ("p_wilcoxon", "p_t")}}
+
+
+def markdown(rows: dict, adjusted: dict | None = None) -> str:
     def cell(x):
         return f"{x['value']:.1f} [{x['ci95'][0]:.1f}, {x['ci95'][1]:.1f}]" if x else "–"
 
@@ -88,13 +114,20 @@ def markdown(rows: dict) -> str:
         lines.append(f"| {name} | {', '.join(r['trained_on'])} | {r['num_envs']} | "
                      f"{r['episodes']:,} | {len(r['seeds'])} | {cell(p['gr_cvar'])} | "
                      f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} | {tests} |")
+    if adjusted:
+        lines += ["", f"Holm-adjusted one-sided p of GR-CVaR > 0 over {len(adjusted['runs'])} tasks:", "",
+                  "| run | p Wilcoxon | Holm | p t | Holm |", "| --- | --- | --- | --- | --- |"]
+        for n in adjusted["runs"]:
+            ps = [f"{rows[n]['across_seeds']['gr_cvar'][t]:.3f} | {adjusted[t][n]:.3f}"
+                  for t in ("p_wilcoxon", "p_t")]
+            lines.append(f"| {n} | {' | '.join(ps)} |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str]) -> int:
     try:
         args = parse_tool_args(argv, dict(results="experiments/results",
-                                          out="experiments/results/across-seeds", join=""))
+                                          out="experiments/results/across-seeds", join="", holm=""))
         tables = {f.parent.name: t for f in sorted(Path(args["results"]).glob("*/table.json"))
                   if len((t := json.loads(f.read_text())).get("seeds", [])) >= 2}
         if not tables:
@@ -102,14 +135,16 @@ def main(argv: list[str]) -> int:
         rows = {name: summarize(t) for name, t in tables.items()}
         for group in filter(None, args["join"].split(",")):
             rows[group] = join(tables, group.split("+"))
+        adjusted = holm_rows(rows, args["holm"].split(",")) if args["holm"] else None
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = Path(args["out"])
     command = " ".join(["python experiments/across_seeds.py", *argv])
     record = {k: v for k, v in provenance.record(command).items() if k in ("commit", "date", "command")}
-    out.with_suffix(".json").write_text(json.dumps({**record, "runs": rows}, indent=2))
-    out.with_suffix(".md").write_text(markdown(rows))
+    out.with_suffix(".json").write_text(json.dumps({**record, "runs": rows,
+                                                    **({"holm": adjusted} if adjusted else {})}, indent=2))
+    out.with_suffix(".md").write_text(markdown(rows, adjusted))
     print(out.with_suffix(".md").read_text())
     return 0
 

@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 spec = importlib.util.spec_from_file_location(
@@ -75,3 +76,46 @@ def test_join_takes_the_interval_over_both_tables_seeds(tmp_path):
     # another experiment, shared seeds, a missing table or one name alone is refused
     for bad in ("first+longer", "first+same-seeds", "first+nothing", "first"):
         assert across_seeds.main([f"results={res}", f"out={out}", f"join={bad}"]) == 2
+
+
+def _rejected_by_holm(ps: dict, level: float) -> set:
+    """Holm's procedure itself: reject the k-th smallest p while it is at most level/(m-k+1)."""
+    out = set()
+    for k, name in enumerate(sorted(ps, key=ps.get)):
+        if ps[name] > level / (len(ps) - k):
+            break
+        out.add(name)
+    return out
+
+
+def test_holm_adjusted_p_is_the_level_at_which_the_procedure_rejects():
+    assert across_seeds.holm({"a": 0.01, "b": 0.04, "c": 0.03}) == pytest.approx(
+        {"a": 0.03, "b": 0.06, "c": 0.06})
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        ps = dict(zip("abcd", rng.uniform(0, 0.2, 4) ** 2, strict=True))
+        adj = across_seeds.holm(ps)
+        for level in np.linspace(0.001, 0.2, 60):
+            assert {n for n, p in adj.items() if p <= level} == _rejected_by_holm(ps, level)
+
+
+def test_holm_rows_adjust_the_named_tasks_primary_tests(tmp_path):
+    res = tmp_path / "results"
+    tables = {"task-a": _experiment([0, 1, 2, 3, 4, 5], [5.0, 9.0, 12.0, 3.0, 8.0, 1.0]),
+              "task-b": _experiment([0, 1, 2], [-5.0, 2.0, -1.0]),
+              "task-c": _experiment([0, 1], [1.0, 2.0])}
+    for name, t in tables.items():
+        (res / name).mkdir(parents=True)
+        (res / name / "table.json").write_text(json.dumps(t))
+    out = tmp_path / "summary"
+    assert across_seeds.main([f"results={res}", f"out={out}", "holm=task-a,task-b"]) == 0
+    summary = json.loads(out.with_suffix(".json").read_text())
+    h, rows = summary["holm"], summary["runs"]
+    assert h["runs"] == ["task-a", "task-b"]
+    for test in ("p_wilcoxon", "p_t"):
+        raw = {n: rows[n]["across_seeds"]["gr_cvar"][test] for n in h["runs"]}
+        assert h[test] == across_seeds.holm(raw)
+        assert all(h[test][n] >= raw[n] for n in raw)
+    assert "| task-a |" in out.with_suffix(".md").read_text().split("Holm-adjusted")[1]
+    for bad in ("task-a", "task-a,nothing"):
+        assert across_seeds.main([f"results={res}", f"out={out}", f"holm={bad}"]) == 2
