@@ -52,13 +52,18 @@ def same_experiment(table: dict) -> dict:
             "evaluated_iterations": table.get("evaluated_iterations") or [table["iterations"]]}
 
 
+def _check_names(arg: str, sep: str, names: list[str], known: dict, what: str) -> None:
+    if len(names) < 2:
+        raise ValueError(f"{arg}: {sep.join(names)} names one {what.split()[0]}; "
+                         f"name two or more, separated by '{sep}'")
+    missing = [n for n in names if n not in known]
+    if missing:
+        raise ValueError(f"{arg}: no {what} named {', '.join(missing)}")
+
+
 def join(tables: dict, names: list[str]) -> dict:
     """One row over the seeds of several tables of the same experiment."""
-    if len(names) < 2:
-        raise ValueError(f"join: {'+'.join(names)} names one table; join two or more with '+'")
-    missing = [n for n in names if n not in tables]
-    if missing:
-        raise ValueError(f"join: no table with two or more seeds named {', '.join(missing)}")
+    _check_names("join", "+", names, tables, "table with two or more seeds")
     first = same_experiment(tables[names[0]])
     for n in names[1:]:
         if same_experiment(tables[n]) != first:
@@ -87,11 +92,7 @@ def holm(ps: dict[str, float]) -> dict[str, float]:
 
 
 def holm_rows(rows: dict, names: list[str]) -> dict:
-    if len(names) < 2:
-        raise ValueError(f"holm: {','.join(names)} names one row; adjust over two or more")
-    missing = [n for n in names if n not in rows]
-    if missing:
-        raise ValueError(f"holm: no row named {', '.join(missing)}")
+    _check_names("holm", ",", names, rows, "row")
     return {"runs": names, "figure": "gr_cvar",
             **{t: holm({n: rows[n]["across_seeds"]["gr_cvar"][t] for n in names})
                for t in ("p_wilcoxon", "p_t")}}

@@ -102,6 +102,14 @@ for run in "${runs[@]}"; do
     name=$(basename "$work")
     [[ -d $work ]] || continue
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
+    # PACK=450,475,500: those checkpoints of every member as an evaluation pack (eval_pack.py),
+    # $OUT/NAME-pack.tgz.00, ..., which unpacks as the work directory: a large batch's window
+    # (80 Walker2d members: 3 x 27 MB) does not come back otherwise, and the machine that
+    # trained it is gone before the next call (one checkpoint of 80 members: 26 s on the 2-core CPU).
+    # It comes first: the evaluation needs it, and only more training would need the parts. The
+    # window's first checkpoint, which the carried parts already hold, is better packed
+    # beforehand on the CPU (experiments/pack_work.sh): PACK=475,500 then saves the call its time.
+    [[ -n ${PACK:-} ]] && bash experiments/pack_work.sh "$work" "$PACK" "$OUT/$name-pack"
     # the work directory with the latest KEEP (default 1) checkpoints that every member holds,
     # cut under the 16 MiB a file that comes back (80 Hopper members hold about 26 MB a
     # checkpoint): a command killed while saving leaves some members one checkpoint ahead, and
@@ -115,16 +123,6 @@ for run in "${runs[@]}"; do
     { find "$work" -path "$work/catch-up" -prune -o -path '*/checkpoints' -prune -o -type f -print
       for c in $cs; do for i in $s; do [[ -d $c/$i ]] && find "$c/$i" -type f; done; done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
-    # PACK=450,475,500: those checkpoints of every member as an evaluation pack (eval_pack.py),
-    # $OUT/NAME-pack.tgz.00, ..., which unpacks as the work directory: a large batch's window
-    # (80 Walker2d members: 3 x 27 MB) does not come back otherwise, and the machine that
-    # trained it is gone before the next call (one checkpoint of 80 members: 26 s on the 2-core CPU)
-    if [[ -n ${PACK:-} ]]; then
-        rm -rf runs/pack/"$name"
-        python3 experiments/eval_pack.py work="$work" steps="$PACK" out=runs/pack/"$name" &&
-            tar czf - --transform "s|^runs/pack/$name|$work|" runs/pack/"$name" |
-            split -b 15M -d - "$OUT/$name-pack.tgz."
-    fi
 done
 [[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
 echo "== done in $(( $(date +%s) - start ))s"

@@ -55,15 +55,19 @@ def _experiment(seeds, cvar, iterations=1000, seed=0):
             "episodes_1000": _tab(cvar)}
 
 
+def _write(res, tables):
+    for name, t in tables.items():
+        (res / name).mkdir(parents=True)
+        (res / name / "table.json").write_text(json.dumps(t))
+
+
 def test_join_takes_the_interval_over_both_tables_seeds(tmp_path):
     res = tmp_path / "results"
     tables = {"first": _experiment([0, 1], [-10.0, 30.0]),
               "again": _experiment([2, 3, 4], [20.0, 40.0, 0.0], seed=2),
               "longer": _experiment([5, 6], [1.0, 2.0], iterations=1500, seed=5),
               "same-seeds": _experiment([0, 1], [1.0, 2.0])}
-    for name, t in tables.items():
-        (res / name).mkdir(parents=True)
-        (res / name / "table.json").write_text(json.dumps(t))
+    _write(res, tables)
     out = tmp_path / "summary"
     assert across_seeds.main([f"results={res}", f"out={out}", "join=first+again"]) == 0
     row = json.loads(out.with_suffix(".json").read_text())["runs"]["first+again"]
@@ -104,9 +108,7 @@ def test_holm_rows_adjust_the_named_tasks_primary_tests(tmp_path):
     tables = {"task-a": _experiment([0, 1, 2, 3, 4, 5], [5.0, 9.0, 12.0, 3.0, 8.0, 1.0]),
               "task-b": _experiment([0, 1, 2], [-5.0, 2.0, -1.0]),
               "task-c": _experiment([0, 1], [1.0, 2.0])}
-    for name, t in tables.items():
-        (res / name).mkdir(parents=True)
-        (res / name / "table.json").write_text(json.dumps(t))
+    _write(res, tables)
     out = tmp_path / "summary"
     assert across_seeds.main([f"results={res}", f"out={out}", "holm=task-a,task-b"]) == 0
     summary = json.loads(out.with_suffix(".json").read_text())
