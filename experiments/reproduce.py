@@ -21,8 +21,8 @@ evenly, the latest taking any remainder first): a seed's GR then describes where
 levelled off rather than one checkpoint, whose own GR moves by tens of points between
 checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500). Those K checkpoints
 are the evaluation window (`window`): a command that may stop itself (max_seconds or until)
-stops at the window's first iteration if it starts before it, and one inside the window must
-not stop short of `iterations` (`window_until` says why).
+stops at the window's first iteration if it starts before it, and inside the window `until`
+may stop only at one of its checkpoints (`window_until` says why).
 The returns are kept in work/eval-cache as they are computed (`cached`), so an evaluation
 that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
 out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3). `evaluate=false`
@@ -63,9 +63,12 @@ def window_until(start: int, held: list[int], win: list[int], iterations: int,
     """The `until` to train with, so that the evaluation pools the window's checkpoints: a
     stop inside the window leaves a checkpoint of its own among the last K (orbax keeps three
     a member, and a device call packs only the latest), so a command that may stop itself
-    (max_seconds or until) and starts before the window stops at its first iteration, and the
-    window trains in one command. A work directory already inside the window must hold the
-    window's checkpoints up to its latest and no other there."""
+    (max_seconds or until) and starts before the window stops at its first iteration, and
+    inside the window `until` may stop only at one of its checkpoints (HalfCheetah's window
+    of 50 iterations does not fit one device call). A work directory already inside the
+    window must hold only window checkpoints there: all of them up to its latest, or, where it
+    holds none before the window, the latest few (the earlier ones travel in an evaluation
+    pack, as a device call returns only a member's latest checkpoint)."""
     if len(win) < 2 or start >= iterations:
         return until
     first = win[0]
@@ -73,13 +76,15 @@ def window_until(start: int, held: list[int], win: list[int], iterations: int,
         stops = until is not None or max_seconds is not None
         return (first if until is None else min(until, first)) if stops else until
     inside = [s for s in held if s >= first]
-    if inside != [s for s in win if s <= start]:
+    need = [s for s in win if s <= start]
+    packed = len(inside) == len(held) and inside == need[len(need) - len(inside):]
+    if inside != need and not packed:
         raise ConfigError(f"the work directory holds checkpoints {inside} of the evaluation window "
-                          f"{win}; it needs {[s for s in win if s <= start]}: go on from a copy "
+                          f"{win}; it needs {need}: go on from a copy "
                           f"at iteration {first}")
-    if until is not None and until < iterations:
-        raise ConfigError(f"until={until} stops inside the evaluation window {win}, which must "
-                          f"train in one command")
+    if until is not None and until < iterations and until not in win:
+        raise ConfigError(f"until={until} stops inside the evaluation window {win} between its "
+                          f"checkpoints")
     return until
 
 
@@ -96,7 +101,7 @@ def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float 
         asked, until = until, window_until(held[-1] if held else 0, held, win, cfg.iterations,
                                            until, max_seconds)
         if until != asked:
-            print(f"stops at iteration {until}: the evaluation window {win} trains in one command")
+            print(f"stops at iteration {until}, where the evaluation window {win} opens")
     done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
                      until=until) is not None
     return cfg, ms, done

@@ -162,8 +162,10 @@ def test_window_is_the_last_checkpoints_of_an_uninterrupted_run():
     (450, [400, 425, 450], None, 400.0, None),
     (475, [450, 475], None, 400.0, None),
     (500, [450, 475, 500], None, None, None),  # trained: evaluation only
+    (450, [450], 475, None, 475),  # a window too long for one call stops at its checkpoint
+    (475, [475], None, 400.0, None),  # the parts at 475; 450 travels in a pack
 ])
-def test_window_until_keeps_the_window_in_one_command(start, held, until, max_seconds, want):
+def test_window_until_stops_only_at_the_window_checkpoints(start, held, until, max_seconds, want):
     win = reproduce.window(500, 25, 3)
     assert reproduce.window_until(start, held, win, 500, until, max_seconds) == want
 
@@ -171,7 +173,8 @@ def test_window_until_keeps_the_window_in_one_command(start, held, until, max_se
 @pytest.mark.parametrize("start, held, until, match", [
     (490, [490], None, r"holds checkpoints \[490\].*needs \[450, 475\]"),  # 450 and 475 not carried
     (490, [450, 475, 490], None, r"needs \[450, 475\]"),  # a stop's own checkpoint among them
-    (450, [450], 475, "until=475 stops inside"),
+    (450, [450], 480, "until=480 stops inside .* between its checkpoints"),
+    (475, [425, 475], None, r"holds checkpoints \[475\].*needs \[450, 475\]"),  # 425 would pool
 ])
 def test_window_until_refuses_what_would_evaluate_other_checkpoints(start, held, until, match):
     with pytest.raises(ConfigError, match=match):
