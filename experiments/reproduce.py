@@ -275,8 +275,19 @@ def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict,
     return "\n".join(lines) + "\n"
 
 
+def tail_cut(costs: np.ndarray) -> tuple[float, str]:
+    """Where Figure 1's inset starts: mean + 2σ of all episodes' costs, as in the paper, unless
+    fewer than 1 % of them lie beyond it, then at their worst 1 %. A cost bounded above
+    (Walker2d's returns stay above about 0) with a long lower tail can leave no episode past
+    mean + 2σ at all."""
+    cut = costs.mean() + 2 * costs.std()
+    if (costs >= cut).mean() >= 0.01:
+        return float(cut), "tail beyond mean + 2σ"
+    return float(np.quantile(costs, 0.99)), "worst 1 % (none beyond mean + 2σ)"
+
+
 def histogram(path: Path, rets: dict) -> None:
-    """Figure 1: trajectory-cost histograms, with an inset on the tail beyond mean + 2σ."""
+    """Figure 1: trajectory-cost histograms, with an inset on the tail (`tail_cut`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -290,13 +301,13 @@ def histogram(path: Path, rets: dict) -> None:
         ax.hist(c, bins=bins, alpha=0.45, label=name)
     ax.set(xlabel="trajectory cost (−return)", ylabel="episodes")
     ax.legend(loc="upper left")
-    cut = every.mean() + 2 * every.std()
+    cut, title = tail_cut(every)
     inset = ax.inset_axes([0.55, 0.45, 0.42, 0.5])
-    tail = bins[bins >= cut]
+    # bins of their own: the tail can lie inside one of the main histogram's
+    tail = np.linspace(cut, every.max(), 30)
     for name, c in costs.items():
-        if len(tail) > 1:
-            inset.hist(c[c >= cut], bins=tail, alpha=0.6, label=name)
-    inset.set_title("tail beyond mean + 2σ", fontsize=8)
+        inset.hist(c[c >= cut], bins=tail, alpha=0.6, label=name)
+    inset.set_title(title, fontsize=8)
     inset.tick_params(labelsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

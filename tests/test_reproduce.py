@@ -147,6 +147,18 @@ def test_table_summarizes_gr_across_seeds():
     assert "across_seeds" not in one
 
 
+def test_tail_cut_is_two_sigma_unless_nothing_lies_beyond():
+    normal = np.random.default_rng(0).normal(size=100_000)
+    cut, title = reproduce.tail_cut(normal)
+    assert cut == pytest.approx(normal.mean() + 2 * normal.std()) and "2σ" in title
+    # Walker2d's shape: most episodes near the bound 0, a long run of falls far below it
+    walker = np.concatenate([np.full(6_000, -5_600.0), np.linspace(-2_000.0, 0.0, 4_000)])
+    assert (walker >= walker.mean() + 2 * walker.std()).sum() == 0
+    cut, title = reproduce.tail_cut(walker)
+    assert cut == pytest.approx(np.quantile(walker, 0.99)) and title.startswith("worst 1 %")
+    assert (walker >= cut).sum() == 100
+
+
 def test_window_is_the_last_checkpoints_of_an_uninterrupted_run():
     assert reproduce.window(500, 25, 3) == [450, 475, 500]
     assert reproduce.window(1000, 50, 3) == [900, 950, 1000]
