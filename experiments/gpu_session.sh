@@ -99,6 +99,10 @@ for run in "${runs[@]}"; do
     else
         echo "skip reproduce $run: ${t}s left"
     fi
+    # demonstrations sampled on this card from a shipped recipe (Humanoid's 190 MB do not
+    # travel) may round differently on another: their SHA-256 says which ones each call used
+    demos=$(python3 -c "from rail_jax.demos import cache_dir; print(cache_dir() / 'demos')" | tail -1)
+    [[ -d $demos ]] && find "$demos" -name '*.npz' -exec sha256sum {} + | tee -a "$OUT/demos-sha256.txt"
     name=$(basename "$work")
     [[ -d $work ]] || continue
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"
