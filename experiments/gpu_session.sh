@@ -100,9 +100,17 @@ for run in "${runs[@]}"; do
         echo "skip reproduce $run: ${t}s left"
     fi
     # demonstrations sampled on this card from a shipped recipe (Humanoid's 190 MB do not
-    # travel) may round differently on another: their SHA-256 says which ones each call used
-    demos=$(python3 -c "from rail_jax.demos import cache_dir; print(cache_dir() / 'demos')" | tail -1)
-    [[ -d $demos ]] && find "$demos" -name '*.npz' -exec sha256sum {} + | tee -a "$OUT/demos-sha256.txt"
+    # travel) may round differently on another: the digest of their arrays says which ones each
+    # call used (the file's SHA-256 also covers the checkout's path in its metadata)
+    python3 - <<'PY' | grep '^demos ' | tee -a "$OUT/demos-sha256.txt"
+import hashlib, json, numpy as np
+from rail_jax.demos import cache_dir, digest
+for p in sorted((cache_dir() / "demos").glob("*.npz")):
+    with np.load(p) as f:
+        expert = json.loads(str(f["meta"])).get("expert")
+    print("demos", p.name, "arrays", digest(p), "file", hashlib.sha256(p.read_bytes()).hexdigest(),
+          "expert", expert)
+PY
     name=$(basename "$work")
     [[ -d $work ]] || continue
     [[ -d $res ]] && tar czf "$OUT/$name-results.tgz" "$res"

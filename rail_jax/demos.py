@@ -106,6 +106,21 @@ def save(path: str | Path, obs, act, rew, length, meta: dict) -> None:
                             len_B=np.asarray(length, np.int32), meta=np.array(json.dumps(meta)))
 
 
+def digest(path: str | Path) -> str:
+    """SHA-256 of the arrays alone (name, dtype, shape, bytes in KEYS order).
+
+    The file's own SHA-256 also covers its metadata, whose `expert` path is absolute, so one
+    recipe sampled into two checkouts at different paths gives different files even when
+    every sampled number agrees; this says whether the numbers do."""
+    h = hashlib.sha256()
+    with np.load(path, allow_pickle=False) as f:
+        for k in KEYS:
+            x = np.ascontiguousarray(f[k])
+            h.update(f"{k} {x.dtype.str} {x.shape}\n".encode())
+            h.update(x.tobytes())
+    return h.hexdigest()
+
+
 def load(path: str | Path, env_name: str | None = None):
     """Reads and checks a demonstration file; returns (learner.Demos, meta).
 

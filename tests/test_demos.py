@@ -29,6 +29,18 @@ def test_round_trip(tmp_path):
     assert m == meta
 
 
+def test_digest_sees_the_numbers_not_the_metadata(tmp_path):
+    rng = np.random.default_rng(1)
+    obs, act, rew = rng.normal(size=(3, 20, 11)), rng.normal(size=(3, 20, 2)), rng.normal(size=(3, 20))
+    demos.save(tmp_path / "a.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
+    demos.save(tmp_path / "b.npz", obs, act, rew, [20, 5, 1], {"expert": "/another/checkout"})
+    obs[2, 4, 7] = np.nextafter(np.float32(obs[2, 4, 7]), np.float32(np.inf))
+    demos.save(tmp_path / "c.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
+    a, b, c = (tmp_path / f"{n}.npz" for n in "abc")
+    assert a.read_bytes() != b.read_bytes()
+    assert demos.digest(a) == demos.digest(b) != demos.digest(c)
+
+
 @pytest.mark.parametrize("over, problem", [
     (dict(obs_B_T_Do=np.zeros((3, 50, 7))), "do not match reacher"),
     (dict(a_B_T_Da=np.zeros((3, 50, 5))), "do not match reacher"),
