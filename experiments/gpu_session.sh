@@ -87,6 +87,11 @@ for run in "${runs[@]}"; do
     # time, since the reproduce cannot start without it
     [[ -f $work/sweep.json ]] && (( $(left) > 150 )) &&
         timeout $(( $(left) - 40 )) python3 experiments/catch_up.py work="$work"
+    # a recipe's demonstrations (Humanoid's) are sampled first, in a process of their own with
+    # XLA's deterministic GPU ops: without them two samplings on one H200 differed from the
+    # first physics step on (session 66), and every cold call samples anew
+    XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" timeout $(( $(left) - 60 )) \
+        python3 -c "import sys; from rail_jax import demos; demos.shipped_path(sys.argv[1])" "$env"
     t=$(( $(left) - 20 ))
     if ((t > 200)); then
         # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs
