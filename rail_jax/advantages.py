@@ -13,16 +13,24 @@ def gae(rewards, values, bootstrap, terminated, mask, gamma: float, lam: float):
     horizon T (a time-limit cut, not a termination). A terminated step has no successor value
     and stops the backward recursion, so the masked-out steps after it never leak in.
     """
-    next_values = jnp.concatenate([values[1:], bootstrap[None]], axis=0)
     keep = 1.0 - terminated.astype(values.dtype)
-    deltas = rewards + gamma * keep * next_values - values
+    next_values = keep * jnp.concatenate([values[1:], bootstrap[None]], axis=0)
+    return gae_from_next(rewards, values, next_values, terminated, mask, gamma, lam)
+
+
+def gae_from_next(rewards, values, next_values, ends, mask, gamma: float, lam: float):
+    """`gae` given each step's successor value, [T, B] all: next_values[t] = V(s_{t+1}) of
+    the same episode (0 after a termination), and `ends` marks the steps after which the
+    backward recursion restarts, so that episodes run back to back in one column stay apart."""
+    keep = 1.0 - ends.astype(values.dtype)
+    deltas = rewards + gamma * next_values - values
 
     def backward(carry, x):
         delta, k, m = x
         adv = jnp.where(m, delta + gamma * lam * k * carry, 0.0)
         return adv, adv
 
-    _, adv = jax.lax.scan(backward, jnp.zeros_like(bootstrap), (deltas, keep, mask), reverse=True)
+    _, adv = jax.lax.scan(backward, jnp.zeros_like(values[0]), (deltas, keep, mask), reverse=True)
     return adv, jnp.where(mask, adv + values, 0.0)
 
 

@@ -50,6 +50,9 @@ class Config:
     value_steps: int = 5
     checkpoint_every: int = 50
     rollout_stop_early: bool = True  # stop simulating once every episode has ended
+    min_total_sa: int = 0  # 0: one episode an env an iteration; else episodes back to back in
+    # each env until the batch holds at least this many state-action pairs (openai/imitation's
+    # min_total_sa, 50,000 there), every episode whole
     chunk_samples: int = 1 << 20  # discriminator, value and policy passes run over slices of at most
     # this many samples (whole time steps), bounding their memory; same results up to float sums
     time_slices: int | None = None  # at least this many slices, so that those past the batch's
@@ -92,7 +95,7 @@ _RANGES = {  # key: (test, what the value must be)
 _POSITIVE_INTS = ("num_envs", "iterations", "expert_trajectories", "cg_iters",
                   "line_search_steps", "hidden", "disc_steps", "checkpoint_every", "chunk_samples",
                   "time_slices")
-_NON_NEGATIVE_INTS = ("seed", "value_steps")
+_NON_NEGATIVE_INTS = ("seed", "value_steps", "min_total_sa")
 
 
 def _fields():

@@ -10,30 +10,42 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-
-def discounted_cost(step_costs: jax.Array, mask: jax.Array, gamma: float) -> jax.Array:
-    """Paper eq. 6: R(ξ) = Σ_t γ^t c(s_t, a_t) over the valid steps; [T, B] -> [B]."""
-    discount = gamma ** jnp.arange(step_costs.shape[0], dtype=step_costs.dtype)
-    return jnp.sum(jnp.where(mask, step_costs, 0.0) * discount[:, None], axis=0)
+from rail_jax.rollout import sum_by_episode
 
 
-def h_alpha(costs: jax.Array, nu: jax.Array, alpha: jax.Array) -> jax.Array:
+def discounted_cost(step_costs: jax.Array, mask: jax.Array, gamma: float, step=None,
+                    episode=None) -> jax.Array:
+    """Paper eq. 6: R(ξ) = Σ_t γ^t c(s_t, a_t) over the valid steps; [T, B] -> [B], one
+    trajectory a column. With `rollout_quota`'s step indices and episode ids, [T, B] -> [T·B]."""
+    discount = (gamma ** jnp.arange(step_costs.shape[0], dtype=step_costs.dtype)[:, None]
+                if step is None else gamma ** step.astype(step_costs.dtype))
+    return sum_by_episode(jnp.where(mask, step_costs, 0.0) * discount, episode, mask.size)
+
+
+def sample_mean(x: jax.Array, valid: jax.Array | None = None) -> jax.Array:
+    """E over a sample of trajectories: all of x, or its `valid` entries (`rollout_quota`)."""
+    if valid is None:
+        return jnp.mean(x)
+    return jnp.sum(jnp.where(valid, x, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+
+
+def h_alpha(costs: jax.Array, nu: jax.Array, alpha: jax.Array, valid=None) -> jax.Array:
     """Paper eq. 5 estimated on a sample: H_α(R, ν) = ν + E[(R − ν)⁺] / (1 − α)."""
-    return nu + jnp.mean(jnp.maximum(costs - nu, 0.0)) / (1.0 - alpha)
+    return nu + sample_mean(jnp.maximum(costs - nu, 0.0), valid) / (1.0 - alpha)
 
 
-def nu_gradient(costs: jax.Array, nu: jax.Array, alpha: jax.Array) -> jax.Array:
+def nu_gradient(costs: jax.Array, nu: jax.Array, alpha: jax.Array, valid=None) -> jax.Array:
     """Paper eq. A.3: ∂H_α/∂ν = 1 − E[1(R ≥ ν)] / (1 − α)."""
-    return 1.0 - jnp.mean((costs >= nu).astype(costs.dtype)) / (1.0 - alpha)
+    return 1.0 - sample_mean((costs >= nu).astype(costs.dtype), valid) / (1.0 - alpha)
 
 
-def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda: bool):
+def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda: bool, valid=None):
     """ν ← ν − lr·∂(·)/∂ν, one step of batch gradient descent.
 
     The paper (Algorithm 1) descends ∂H_α/∂ν; the authors' code descends ∂(λ·H_α)/∂ν, so ν
     stays put when λ = 0 (`scale_by_lambda=True`). Both have the α-quantile of R as fixed point.
     """
-    grad = nu_gradient(costs, nu, alpha)
+    grad = nu_gradient(costs, nu, alpha, valid)
     return nu - lr * (lam * grad if scale_by_lambda else grad)
 
 
@@ -64,13 +76,14 @@ def disc_objective(step_costs, mask, nu, alpha, gamma: float, mode: str) -> jax.
                                     nu, alpha, gamma, mode)
 
 
-def disc_objective_from_sums(costs, cost_sums, length, nu, alpha, gamma: float, mode: str):
+def disc_objective_from_sums(costs, cost_sums, length, nu, alpha, gamma: float, mode: str,
+                             valid=None):
     """`disc_objective` from each trajectory's R (eq. 6), undiscounted cost sum and length, [B]
-    each, which can be summed over slices of time steps."""
+    each (or [E] with `valid`), which can be summed over slices of time steps."""
     if mode == "exact":
-        return h_alpha(costs, nu, alpha)
+        return h_alpha(costs, nu, alpha, valid)
     if mode != "paper":
         raise ValueError(f"disc_cvar_grad must be 'exact' or 'paper', got {mode!r}")
     horizon = (1.0 - gamma**length) / (1.0 - gamma)
     tail = jax.lax.stop_gradient((costs >= nu) * horizon)
-    return nu + jnp.mean(tail * cost_sums / jnp.maximum(length, 1.0)) / (1.0 - alpha)
+    return nu + sample_mean(tail * cost_sums / jnp.maximum(length, 1.0), valid) / (1.0 - alpha)

@@ -18,7 +18,7 @@ from jax.flatten_util import ravel_pytree
 
 from rail_jax import advantages, chunks, cvar, envs, gail, metrics, networks, trpo
 from rail_jax.config import Config
-from rail_jax.rollout import Episodes, rollout
+from rail_jax.rollout import Episodes, quota_horizon, rollout, rollout_quota, sum_by_episode
 from rail_jax.state import HParams, TrainState
 
 
@@ -91,25 +91,28 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
     of them (see chunks.live)."""
     _, disc_tx = _optimizers(cfg)
     e_obs, e_act, e_mask = expert
-    discount = cfg.gamma ** jnp.arange(ep.mask.shape[0], dtype=jnp.float32)
+    discount = (cfg.gamma ** jnp.arange(ep.mask.shape[0], dtype=jnp.float32)[:, None]
+                if ep.step is None else cfg.gamma ** ep.step.astype(jnp.float32))
+    discount = jnp.broadcast_to(discount, ep.mask.shape)
 
     def loss_fn(params):
         def slice_sums(d):
-            obs, act, mask, disc_t = d
+            obs, act, mask, disc_t, episode = d
             logits = nets.disc.apply(state.norm, params, obs, act)
             c = jnp.where(mask, gail.step_cost(logits), 0.0)
-            return (gail.side_sums(logits, mask, True), jnp.sum(c * disc_t[:, None], axis=0),
-                    jnp.sum(c, axis=0))
+            return (gail.side_sums(logits, mask, True),
+                    sum_by_episode(c * disc_t, episode, ep.mask.size),
+                    sum_by_episode(c, episode, ep.mask.size))
 
         policy, costs, cost_sums = chunks.chunked_sum(
-            slice_sums, (ep.obs, ep.env_action, ep.mask, discount), n_chunks, live)
+            slice_sums, (ep.obs, ep.env_action, ep.mask, discount, ep.episode), n_chunks, live)
         e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
         loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
                                         cfg.disc_ent_coef)
         if with_cvar and cfg.disc_cvar_grad != "none":
             h = cvar.disc_objective_from_sums(costs, cost_sums, ep.lengths.astype(jnp.float32),
                                               state.nu, state.hp.alpha, cfg.gamma,
-                                              cfg.disc_cvar_grad)
+                                              cfg.disc_cvar_grad, ep.valid_episodes())
             loss = loss - state.hp.lambda_cvar * h
         return loss, acc
 
@@ -193,8 +196,24 @@ def _first_nu(cfg, nets, state, ep: Episodes):
     (nu_init=None). Not the default: with lr 0.01, ν then trails a quantile that moves far faster
     than it can, and RAIL stops learning (README, Status)."""
     logits = nets.disc.apply(state.norm, state.disc, ep.obs, ep.env_action)
-    costs = cvar.discounted_cost(gail.step_cost(logits), ep.mask, cfg.gamma)
-    return metrics.var_cvar(costs, state.hp.alpha)[0]
+    return metrics.var_cvar(trajectory_costs(cfg, ep, gail.step_cost(logits)), state.hp.alpha,
+                            ep.valid_episodes())[0]
+
+
+def trajectory_costs(cfg, ep: Episodes, step_cost):
+    """R (paper eq. 6) of each episode of `ep` (see `Episodes.episode_sum`)."""
+    return cvar.discounted_cost(step_cost, ep.mask, cfg.gamma, ep.step, ep.episode)
+
+
+def _by_step(ep: Episodes, x):
+    """[T, B] each step's entry of the per-episode x."""
+    return x[None, :] if ep.episode is None else x[ep.episode]
+
+
+def _std(x, valid):
+    if valid is None:
+        return jnp.std(x)
+    return jnp.sqrt(cvar.sample_mean((x - cvar.sample_mean(x, valid)) ** 2, valid))
 
 
 class Phases(NamedTuple):
@@ -215,7 +234,9 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
-    n_chunks = chunks.count(length, cfg.num_envs, cfg.chunk_samples, cfg.time_slices)
+    quota = -(-cfg.min_total_sa // cfg.num_envs)  # 0: one episode an env
+    horizon = quota_horizon(length, quota) if quota else length
+    n_chunks = chunks.count(horizon, cfg.num_envs, cfg.chunk_samples, cfg.time_slices)
 
     def live(ep: Episodes):
         return chunks.live(ep.mask, n_chunks, axis_name)
@@ -227,8 +248,10 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
 
     def do_rollout(state: TrainState):
         key, k_roll = jax.random.split(state.key)
-        ep = rollout(env, make_act_fn(nets, state), k_roll, cfg.num_envs, length,
-                     cfg.rollout_stop_early, axis_name)
+        act = make_act_fn(nets, state)
+        ep = (rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name) if quota
+              else rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early,
+                           axis_name))
         state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
@@ -246,13 +269,24 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
 
     def do_value(state: TrainState, ep: Episodes, rewards):
-        t = jnp.arange(length, dtype=jnp.float32)
-        time_frac = jnp.broadcast_to((t / length)[:, None], ep.mask.shape)
-        values = nets.value.apply(state.norm, state.value, ep.obs, time_frac)
-        bootstrap = nets.value.apply(state.norm, state.value, ep.final_obs,
-                                     jnp.ones((cfg.num_envs,), jnp.float32))
-        adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
-                                      cfg.gamma, cfg.gae_lambda)
+        value_of = lambda obs, frac: nets.value.apply(state.norm, state.value, obs, frac)  # noqa: E731
+        if ep.episode is None:
+            t = jnp.arange(length, dtype=jnp.float32)
+            time_frac = jnp.broadcast_to((t / length)[:, None], ep.mask.shape)
+            values = value_of(ep.obs, time_frac)
+            bootstrap = value_of(ep.final_obs, jnp.ones((cfg.num_envs,), jnp.float32))
+            adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
+                                          cfg.gamma, cfg.gae_lambda)
+        else:
+            time_frac = ep.step.astype(jnp.float32) / length
+            values = value_of(ep.obs, time_frac)
+            # a time-limit end bootstraps from the state after it, a termination from nothing
+            cut_values = value_of(ep.cut_obs, jnp.ones(ep.cut_obs.shape[:2], jnp.float32))
+            after_cut = cut_values[jnp.maximum(ep.cut, 0), jnp.arange(cfg.num_envs)[None, :]]
+            later = jnp.concatenate([values[1:], jnp.zeros_like(values[:1])], axis=0)
+            next_values = jnp.where(ep.ends, jnp.where(ep.cut >= 0, after_cut, 0.0), later)
+            adv, targets = advantages.gae_from_next(rewards, values, next_values, ep.ends,
+                                                    ep.mask, cfg.gamma, cfg.gae_lambda)
         value, value_opt, loss = _update_value(cfg, nets, state, ep, time_frac, targets,
                                                n_chunks, live(ep))
         state = state.replace(value=value, value_opt=value_opt)
@@ -261,13 +295,14 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     def do_policy(state: TrainState, ep: Episodes, step_cost, adv):
         m, nu = {}, state.nu
         if with_cvar:
-            traj_cost = cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)
+            valid = ep.valid_episodes()
+            traj_cost = trajectory_costs(cfg, ep, step_cost)
             w = cvar.policy_weights(traj_cost, state.nu, state.hp.alpha, state.hp.lambda_cvar)
-            adv = jnp.where(ep.mask, adv - w[None, :], 0.0)
+            adv = jnp.where(ep.mask, adv - _by_step(ep, w), 0.0)
             nu = cvar.nu_step(state.nu, traj_cost, state.hp.alpha, state.hp.lambda_cvar,
-                              cfg.nu_lr, cfg.nu_scale_by_lambda)
-            m["train/cvar_weight_mean"] = jnp.mean(w)
-            m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha)
+                              cfg.nu_lr, cfg.nu_scale_by_lambda, valid)
+            m["train/cvar_weight_mean"] = cvar.sample_mean(w, valid)
+            m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha, valid)
         policy, info, entropy = _update_policy(cfg, nets, state, ep, adv, n_chunks, live(ep))
         m.update({"train/kl": info.kl, "train/step_accepted": info.accepted.astype(jnp.float32),
                   "train/surrogate_gain": info.improvement, "train/entropy": entropy})
@@ -275,13 +310,15 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
 
     def do_finish(state: TrainState, ep: Episodes, step_cost):
         norm = running_statistics.update(state.norm, ep.obs, weights=ep.mask.astype(jnp.float32))
-        var, cvar_true = metrics.var_cvar(-ep.returns, state.hp.alpha)
+        valid = ep.valid_episodes()
+        returns = ep.returns
+        var, cvar_true = metrics.var_cvar(-returns, state.hp.alpha, valid)
         steps = state.env_steps + ep.mask.sum().astype(jnp.float32)
         m = {
-            "train/return_mean": jnp.mean(ep.returns),
-            "train/return_std": jnp.std(ep.returns),
-            "train/episode_length": jnp.mean(ep.lengths.astype(jnp.float32)),
-            "train/gail_cost_mean": jnp.mean(cvar.discounted_cost(step_cost, ep.mask, cfg.gamma)),
+            "train/return_mean": cvar.sample_mean(returns, valid),
+            "train/return_std": _std(returns, valid),
+            "train/episode_length": cvar.sample_mean(ep.lengths.astype(jnp.float32), valid),
+            "train/gail_cost_mean": cvar.sample_mean(trajectory_costs(cfg, ep, step_cost), valid),
             "train/true_cost_var": var,
             "train/true_cost_cvar": cvar_true,
             "train/nu": state.nu,

@@ -15,13 +15,20 @@ def _xp(x):
     return jnp if isinstance(x, jax.Array) else np
 
 
-def var_cvar(costs, alpha):
+def var_cvar(costs, alpha, valid=None):
     """Paper eqs. 4–5 on an empirical sample of N costs (last axis).
 
     VaR_α is the ⌈αN⌉-th smallest cost, the least z with P(Z ≤ z) ≥ α. CVaR_α is
     min_ν H_α(Z, ν) (Rockafellar–Uryasev), attained at ν = VaR_α; when αN is whole it is the
-    mean of the (1 − α)N largest costs.
+    mean of the (1 − α)N largest costs. With `valid` (JAX, one axis), the sample is the valid
+    entries of `costs`, N their number.
     """
+    if valid is not None:
+        n = jnp.maximum(jnp.sum(valid), 1)
+        k = jnp.clip(jnp.ceil(alpha * n - 1e-6).astype(jnp.int32), 1, n) - 1
+        var = jnp.sort(jnp.where(valid, costs, jnp.inf))[k]
+        tail = jnp.sum(jnp.where(valid, jnp.maximum(costs - var, 0.0), 0.0)) / n
+        return var, var + tail / (1.0 - alpha)
     xp = _xp(costs)
     costs = xp.asarray(costs)
     n = costs.shape[-1]

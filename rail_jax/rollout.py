@@ -1,4 +1,7 @@
-"""B complete episodes at once: one loop over a vmapped env.step (Algorithm 1, line 3)."""
+"""Complete episodes, many at once: one loop over a vmapped env.step (Algorithm 1, line 3).
+
+`rollout` runs one episode in each env; `rollout_quota` runs episodes back to back in each env
+until the batch holds a number of state-action pairs, as openai/imitation samples them."""
 
 from __future__ import annotations
 
@@ -10,7 +13,8 @@ import jax.numpy as jnp
 
 
 class Episodes(NamedTuple):
-    """Time-major [T, B, ...] batch of B episodes cut at T steps."""
+    """Time-major [T, B, ...] batch of steps: one episode per env (column) cut at T steps, or,
+    with `episode` set (`rollout_quota`), whole episodes back to back in each column."""
 
     obs: jax.Array  # s_t, zeroed where mask is False
     action: jax.Array  # the Gaussian sample a_t (unclipped), for log-probabilities
@@ -21,14 +25,38 @@ class Episodes(NamedTuple):
     terminated: jax.Array  # the episode ended at step t by the env (not by the horizon)
     mask: jax.Array  # step t happened: the episode had not ended before t
     final_obs: jax.Array  # [B, Do] s_T, for the value bootstrap at the horizon
+    # rollout_quota only (None otherwise):
+    episode: jax.Array | None = None  # [T, B] the step's episode, slot·B + column, slot its
+    # index within the column: E = T·B ids, of which `valid_episodes` says which ran
+    step: jax.Array | None = None  # [T, B] the step's index within its episode
+    ends: jax.Array | None = None  # [T, B] its episode ends here, by the env or the time limit
+    cut: jax.Array | None = None  # [T, B] which row of cut_obs follows a time-limit end, else -1
+    cut_obs: jax.Array | None = None  # [T // length, B, Do] the states after time-limit ends
+
+    def episode_sum(self, x):
+        """Σ of [T, B] x over each episode's valid steps: [B] one per column, or [T·B] by id."""
+        return sum_by_episode(jnp.where(self.mask, x, 0.0), self.episode, self.mask.size)
+
+    def valid_episodes(self):
+        """[E] which entries of `episode_sum` are episodes (None: all are)."""
+        return None if self.episode is None else self.episode_sum(jnp.ones(self.mask.shape)) > 0
 
     @property
     def returns(self):
-        return jnp.sum(jnp.where(self.mask, self.reward, 0.0), axis=0)
+        return self.episode_sum(self.reward)
 
     @property
     def lengths(self):
-        return jnp.sum(self.mask, axis=0)
+        return (jnp.sum(self.mask, axis=0) if self.episode is None
+                else self.episode_sum(jnp.ones(self.mask.shape)).astype(jnp.int32))
+
+
+def sum_by_episode(x, episode, num: int):
+    """Σ over the time axis of [T', B] x (a slice of a batch's steps) for each episode: per
+    column where `episode` is None, else into `num` sums by the steps' episode ids."""
+    if episode is None:
+        return jnp.sum(x, axis=0)
+    return jax.ops.segment_sum(x.reshape(-1), episode.reshape(-1), num)
 
 
 def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
@@ -84,3 +112,77 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
         (state, alive), out = jax.lax.scan(step, (state, alive), keys)
     final_obs = jnp.where(alive[:, None], state.obs, 0.0)
     return Episodes(*out, final_obs=final_obs)
+
+
+def quota_horizon(length: int, quota: int) -> int:
+    """Buffer steps of `rollout_quota`: a column's last episode starts before `quota` steps and
+    lasts at most `length`; rounded up to whole episode lengths, which slices divide."""
+    return length * -(-(quota + length - 1) // length)
+
+
+def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int, quota: int,
+                  axis_name: str | None = None) -> Episodes:
+    """Episodes of at most `length` steps back to back in each of `num_envs` envs: an env starts
+    another while it has taken fewer than `quota` steps, and every episode started runs to its
+    end. So the batch holds at least num_envs·quota state-action pairs of whole episodes, as
+    openai/imitation samples trajectories until `min_total_sa` pairs.
+
+    Step t's actions use the key `rollout` gives step t, and the first episodes the same resets,
+    so where every episode lasts `length` steps and quota = length this is `rollout`'s batch
+    in a longer buffer. Envs reset from keys folded from the step's. The loop stops once every
+    env is done (across a sweep's members under `axis_name`, as in `rollout`).
+    """
+    horizon = quota_horizon(length, quota)
+    cols = jnp.arange(num_envs)
+    reset_key, scan_key = jax.random.split(key)
+    state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    keys = jax.random.split(scan_key, horizon)
+    zeros = jnp.zeros((num_envs,), jnp.int32)
+    carry = (state, jnp.ones((num_envs,), bool), zeros, zeros, zeros, zeros,
+             jnp.zeros((horizon // length,) + state.obs.shape, state.obs.dtype))
+
+    def any_of(x):
+        x = jnp.any(x)
+        return x if axis_name is None else jax.lax.psum(x.astype(jnp.int32), axis_name) > 0
+
+    def step(carry, k):
+        state, alive, t_ep, slot, taken, n_cut, cut_obs = carry
+        obs = jnp.where(alive[:, None], state.obs, 0.0)
+        action, mean, log_std = act_fn(obs, k)
+        env_action = jnp.clip(action, -1.0, 1.0)
+        state = jax.vmap(env.step)(state, env_action)
+        done = alive & (state.done > 0)
+        end = done | (alive & (t_ep == length - 1))
+        cut = end & ~done
+        out = (obs, action, env_action, mean, log_std, jnp.where(alive, state.reward, 0.0), done,
+               alive, slot * num_envs + cols, t_ep, end, jnp.where(cut, n_cut, -1))
+        row = jnp.minimum(n_cut, cut_obs.shape[0] - 1)
+        cut_obs = cut_obs.at[row, cols].set(jnp.where(cut[:, None], state.obs, cut_obs[row, cols]))
+        taken = taken + alive
+        again = end & (taken < quota)
+
+        def restart(state):
+            fresh = jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(k, 1), num_envs))
+            pick = lambda f, s: jnp.where(  # noqa: E731
+                again.reshape((-1,) + (1,) * (s.ndim - 1)), f, s).astype(s.dtype)
+            return jax.tree.map(pick, fresh, state)
+
+        state = jax.lax.cond(any_of(again), restart, lambda s: s, state)
+        carry = (state, jnp.where(end, again, alive), jnp.where(end, 0, t_ep + 1), slot + end,
+                 taken, n_cut + cut, cut_obs)
+        return carry, out
+
+    # As in `rollout`: one step first, so the loop's carry has the types its body returns.
+    carry, first = step(carry, keys[0])
+    bufs = jax.tree.map(lambda x: jnp.zeros((horizon,) + x.shape, x.dtype).at[0].set(x), first)
+
+    def body(c):
+        t, carry, bufs = c
+        carry, out = step(carry, keys[t])
+        return t + 1, carry, jax.tree.map(lambda b, x: b.at[t].set(x), bufs, out)
+
+    _, carry, out = jax.lax.while_loop(lambda c: (c[0] < horizon) & any_of(c[1][1]), body,
+                                       (jnp.int32(1), carry, bufs))
+    *steps, episode, t_ep, ends, cut = out
+    return Episodes(*steps, final_obs=jnp.zeros_like(carry[0].obs), episode=episode, step=t_ep,
+                    ends=ends, cut=jnp.where(steps[-1], cut, -1), cut_obs=carry[-1])

@@ -38,3 +38,16 @@ def test_rail_at_table1_lambda_learns_with_its_cvar_term_active(tmp_path, reache
     random_policy, expert, final = r[:5].mean(), meta["expert_return_mean"], r[-10:].mean()
     assert (final - random_policy) / (expert - random_policy) > 0.5, (random_policy, final, expert)
     assert (w > 0).sum() >= 10, w  # not GAIL in disguise: the CVaR weights did act
+
+
+def test_rail_learns_from_quota_batches_of_back_to_back_episodes(tmp_path, reacher_demos):
+    """min_total_sa: 32 envs running two episodes each, 64 episodes an iteration as above."""
+    demos, meta = reacher_demos
+    cfg = Config(env="reacher", num_envs=32, min_total_sa=32 * 100, iterations=200,
+                 out=str(tmp_path)).resolved()
+    h = _history(cfg, demos)
+    r, w = h["train/return_mean"], h["train/cvar_weight_mean"]
+    assert np.all(h["train/env_steps"][0] == 3200)
+    random_policy, expert, final = r[:5].mean(), meta["expert_return_mean"], r[-10:].mean()
+    assert (final - random_policy) / (expert - random_policy) > 0.5, (random_policy, final, expert)
+    assert (w > 0).sum() >= 10, w
