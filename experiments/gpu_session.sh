@@ -21,7 +21,8 @@
 # cached Reacher run's first iteration took 10 s instead of 28).
 # Needs: the wheels in .whl (see README, GPU), or in WHEELS, COMMIT set to the commit that was sent.
 # PARTS=DIR unpacks the work directory parts committed there (experiments/results/reproduce-runs/).
-# PACK=STEPS also returns those checkpoints of each run as an evaluation pack (see below); with
+# PACK=STEPS also returns those checkpoints of each run as an evaluation pack (see below), in
+# PACK_SECONDS (default 120) kept from the reproduce's limit; with
 # evaluate=false in REPRODUCE, a call that trains a batch's window leaves its evaluation to the next.
 set -u
 start=$(date +%s)
@@ -92,14 +93,19 @@ for run in "${runs[@]}"; do
     # first physics step on (session 66), and every cold call samples anew
     XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" timeout $(( $(left) - 60 )) \
         python3 -c "import sys; from rail_jax import demos; demos.shipped_path(sys.argv[1])" "$env"
-    t=$(( $(left) - 20 ))
+    # what follows it needs time too: with PACK, PACK_SECONDS (default 120) for the pack and the
+    # parts (in session 67 a cold call's pack of three checkpoints of 80 Reacher members did not
+    # come back in the 80 s its reproduce left)
+    after=20
+    [[ -n ${PACK:-} ]] && after=$((after + ${PACK_SECONDS:-120}))
+    t=$(( $(left) - after ))
     if ((t > 200)); then
         # training stops at max_seconds; evaluation (50 and 10,000 episodes per agent) needs
         # the rest, EVAL_RESERVE seconds (default 150). A call that only trains still needs the
         # start before training (27 s for 80 Hopper members on an H200) and the last save (80
         # members: 17-26 s there), or it is killed mid-save.
         r=${EVAL_RESERVE:-150}
-        echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s)"
+        echo "== reproduce $run (max_seconds $((t - r)), limit ${t}s, at $(( $(date +%s) - start ))s)"
         timeout "$t" python3 experiments/reproduce.py $run max_seconds=$((t - r))
     else
         echo "skip reproduce $run: ${t}s left"
@@ -126,6 +132,7 @@ PY
     # It comes first: the evaluation needs it, and only more training would need the parts. The
     # window's first checkpoint, which the carried parts already hold, is better packed
     # beforehand on the CPU (experiments/pack_work.sh): PACK=475,500 then saves the call its time.
+    echo "== pack and parts of $work (at $(( $(date +%s) - start ))s)"
     [[ -n ${PACK:-} ]] && bash experiments/pack_work.sh "$work" "$PACK" "$OUT/$name-pack"
     # the work directory with the latest KEEP (default 1) checkpoints that every member holds,
     # cut under the 16 MiB a file that comes back (80 Hopper members hold about 26 MB a

@@ -38,6 +38,7 @@ import hashlib
 import json
 import os
 import sys
+import time
 from functools import partial
 from pathlib import Path
 
@@ -136,7 +137,10 @@ def cached(cache: Path | None, key: str, compute, used: list) -> np.ndarray:
         return compute()
     path = cache / f"{key}.npy"
     if not path.is_file():
+        t = time.time()
         r = np.asarray(compute())
+        # a device call's log then says how far an evaluation it cut off had come
+        print(f"eval-cache/{key}: returns {r.shape} in {time.time() - t:.0f} s", flush=True)
         cache.mkdir(parents=True, exist_ok=True)
         (cache / f"{key}.json").write_text(json.dumps(provenance.record("")))
         np.save(cache / f"{key}.tmp.npy", r)
@@ -369,7 +373,9 @@ def main(argv: list[str]) -> int:
     steps = last_steps(work / "member-00", n_last)
     used: list = []
     rets, rets_many = returns(cfg, ms, work, [n, many], expert_dir, n_last, work / "eval-cache", used)
+    t0 = time.time()
     t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
+    print(f"tables in {time.time() - t0:.0f} s", flush=True)
     activity = cvar_activity(work, ms)
     result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
               f"episodes_{many}": t_many, "cvar_activity": activity,

@@ -13,6 +13,7 @@ All agents roll out on the same random numbers; the run and GAIL are resampled a
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -38,6 +39,28 @@ def _with_ci(x: np.ndarray) -> dict:
     return {"value": float(x[0]), "ci95": [float(lo), float(hi)]}
 
 
+# The last report's first agent: reproduce.py's per-seed tables set each seed's 10,000 episodes
+# against the same expert episodes, 400,000 for forty seeds, whose 2,000 resamples took 35 s a
+# seed on the 2-core CPU: over 20 minutes a table, which cut off three device calls.
+_FIRST: dict = {}
+
+
+def _first_replicates(r: np.ndarray, alpha: float, n_boot: int, seed: int,
+                      rng: np.random.Generator) -> dict:
+    """replicates() of a report's first, unpaired agent on draws from the fresh `rng`, which it
+    leaves where those draws left it: the same as drawing them, without the draws and the sorts
+    where the previous report's first agent had the same returns."""
+    a = np.ascontiguousarray(r)
+    key = (hashlib.sha256(a.tobytes()).hexdigest(), a.dtype.str, a.shape, float(alpha), n_boot, seed)
+    if key not in _FIRST:
+        rep = replicates(a, alpha, rng.integers(0, len(a), (n_boot, len(a))))
+        _FIRST.clear()
+        _FIRST[key] = (rep, rng.bit_generator.state)
+    rep, state = _FIRST[key]
+    rng.bit_generator.state = state
+    return dict(rep)
+
+
 def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000, seed: int = 0,
            paired: tuple[str, ...] = ()):
     """Metrics for each agent's returns; relative risk needs 'expert', GR needs 'gail' and 'run'.
@@ -46,13 +69,16 @@ def report(agents: dict[str, np.ndarray], alpha: float = 0.9, n_boot: int = 2000
     only the policies' difference (zero for two equal policies), not the episodes' luck."""
     rng = np.random.default_rng(seed)
     group = {name: "paired" if name in paired else name for name in agents}
-    draws = {}
-    for name, r in agents.items():
-        if group[name] not in draws:
+    draws, reps = {}, {}
+    for i, (name, r) in enumerate(agents.items()):
+        if i == 0 and group[name] == name:
+            reps[name] = _first_replicates(r, alpha, n_boot, seed, rng)
+        elif group[name] not in draws:
             draws[group[name]] = rng.integers(0, len(r), (n_boot, len(r)))
         elif draws[group[name]].shape[1] != len(r):
             raise ValueError(f"paired agents need equal episode counts; {name} has {len(r)}")
-    reps = {name: replicates(r, alpha, draws[group[name]]) for name, r in agents.items()}
+    reps.update({name: replicates(r, alpha, draws[group[name]]) for name, r in agents.items()
+                 if name not in reps})
     out = {name: {k: _with_ci(v) for k, v in rep.items()} for name, rep in reps.items()}
     if "expert" in reps:
         for name in (n for n in reps if n != "expert"):

@@ -43,6 +43,28 @@ def test_paired_agents_are_resampled_together():
         evaluate.report({**agents, "run": agents["gail"][:30]}, paired=("gail", "run"))
 
 
+def test_reports_against_one_expert_resample_it_once(monkeypatch):
+    rng = np.random.default_rng(0)
+    expert = rng.normal(-7, 2, 400)
+    seeds = [{"expert": expert, "gail": rng.normal(-15, 6, 40), "run": rng.normal(-12, 3, 40)}
+             for _ in range(3)]
+    fresh = []
+    for agents in seeds:
+        evaluate._FIRST.clear()
+        fresh.append(evaluate.report(agents, n_boot=300, paired=("gail", "run")))
+    calls = []
+    real = evaluate.replicates
+    monkeypatch.setattr(evaluate, "replicates", lambda r, *a: calls.append(len(r)) or real(r, *a))
+    evaluate._FIRST.clear()
+    kept = [evaluate.report(agents, n_boot=300, paired=("gail", "run")) for agents in seeds]
+    # bit for bit what drawing the expert's resamples anew gives, the later draws included
+    assert json.dumps(kept) == json.dumps(fresh)
+    assert calls == [400, 40, 40, 40, 40, 40, 40]
+    other = evaluate.report({**seeds[0], "expert": expert + 1.0}, n_boot=300, paired=("gail", "run"))
+    assert calls[-3:] == [400, 40, 40]
+    assert other["expert"]["mean_return"]["value"] == pytest.approx(expert.mean() + 1.0)
+
+
 def test_episode_returns_in_chunks_are_reproducible():
     agent = policies.load(EXPERT)
     key = jax.random.PRNGKey(3)
