@@ -15,7 +15,8 @@
 # to fit); $OUT/NAME.tgz.00, .01, ... (cat them into tar xz) hold its work directory NAME (work=,
 # default runs/reproduce-ENV; carry it to go on) with each member's latest checkpoint, and
 # $OUT/NAME-results.tgz, once it has finished, its results (out=, default experiments/results/ENV).
-# XLA's compiled programs persist in runs/jax-cache, which comes back as $OUT/jax-cache.tgz: carry
+# XLA's compiled programs persist in runs/jax-cache, which comes back as $OUT/jax-cache.tgz (where
+# fewer than the 8 files a call brings back are there already): carry
 # it to the next call on the same card and its first iteration skips the compile (in each call
 # Hopper's sweep took 36-62 s over its first iteration against 2.1 s a later one; on the CPU a
 # cached Reacher run's first iteration took 10 s instead of 28).
@@ -148,5 +149,13 @@ PY
       for c in $cs; do for i in $s; do [[ -d $c/$i ]] && find "$c/$i" -type f; done; done; } >/tmp/work-files
     tar czf - -T /tmp/work-files | split -b 15M -d - "$OUT/$name.tgz."
 done
-[[ -d runs/jax-cache ]] && tar czf "$OUT/jax-cache.tgz" runs/jax-cache
+# a call brings back at most 8 files from $OUT: the compile cache, a saving only, gives way to
+# what was made (session 69: results, a pack in 2 parts and the work directory in 3 left the
+# last part behind)
+files() { find "$OUT" -maxdepth 1 -type f | wc -l; }
+if [[ -d runs/jax-cache ]]; then
+    if (($(files) < 8)); then tar czf "$OUT/jax-cache.tgz" runs/jax-cache
+    else echo "jax-cache.tgz left out: $(files) files under \$OUT already"; fi
+fi
+(($(files) <= 8)) || echo "warning: $(files) files under \$OUT; a call brings back 8"
 echo "== done in $(( $(date +%s) - start ))s"
