@@ -34,6 +34,16 @@ def gae_from_next(rewards, values, next_values, ends, mask, gamma: float, lam: f
     return adv, jnp.where(mask, adv + values, 0.0)
 
 
+def gae_segments(rewards, values, next_values, terminated, ends, gamma: float, lam: float):
+    """`gae` over a segment of steps of envs that persist across segments, [T, B] all:
+    next_values[t] = V(s_{t+1}) of the state the step reached (before any reset). A
+    termination has no successor value; a time-limit end and the segment's last step bootstrap
+    from it; the recursion restarts after every end, so episodes in one column stay apart."""
+    next_values = jnp.where(terminated, 0.0, next_values)
+    return gae_from_next(rewards, values, next_values, ends, jnp.ones(values.shape, bool),
+                         gamma, lam)
+
+
 def standardize(x, mask):
     """(x − mean)/std over the valid entries; invalid entries become 0."""
     n = jnp.maximum(jnp.sum(mask), 1)

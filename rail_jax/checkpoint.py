@@ -15,8 +15,20 @@ def manager(run_dir: str | Path, max_to_keep: int = 3) -> ocp.CheckpointManager:
     )
 
 
+def _without_empty(tree):
+    """`tree` with its zero-size arrays (an MJX state has several) as None: orbax cannot save
+    them, and they hold nothing to restore."""
+    return jax.tree.map(lambda x: None if x.size == 0 else x, tree)
+
+
+def _with_empty(tree, like):
+    """`tree` restored, its Nones back as the zero-size arrays of `like`."""
+    return jax.tree.map(lambda y, x: jax.numpy.zeros(x.shape, x.dtype) if y is None and x is not None
+                        else y, tree, like, is_leaf=lambda y: y is None)
+
+
 def save(mngr: ocp.CheckpointManager, step: int, state) -> None:
-    mngr.save(step, args=ocp.args.StandardSave(state))
+    mngr.save(step, args=ocp.args.StandardSave(_without_empty(state)))
     mngr.wait_until_finished()
 
 
@@ -48,4 +60,5 @@ def restore(run_dir: str | Path, like, step: int | None = None):
         here = jax.sharding.SingleDeviceSharding(jax.devices()[0])
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
             x.shape, x.dtype, sharding=getattr(x, "sharding", None) or here), like)
-        return mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+        restored = mngr.restore(step, args=ocp.args.StandardRestore(_without_empty(abstract)))
+        return _with_empty(restored, like)

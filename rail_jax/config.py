@@ -25,10 +25,22 @@ class Config:
     nu_init: float | None = 0.0  # None: VaR_alpha of the first batch's costs R (see README)
     nu_scale_by_lambda: bool = False  # True: the authors' code's ν step, scaled by λ_CVaR
     seed: int = 0
-    num_envs: int = 64
+    sampler: str = "segments"  # "segments": envs persist across iterations and step
+    # segment_steps each (brax PPO's shape); "episodes": whole episodes, the paper's algorithm
+    num_envs: int | None = None  # None: the task's (rail_jax.envs.TASKS)
+    segment_steps: int | None = None  # segments: steps of every env an iteration; None: the
+    # task's, num_envs x segment_steps >= 50,000 pairs as openai/imitation's min_total_sa
     iterations: int | None = None  # None: Table 1 (reacher 200, humanoid 1500, ...)
     expert: str | None = None  # demonstrations (.npz); None: the env's shipped ones
     expert_trajectories: int | None = None  # None: Table 1 (reacher 18, humanoid 240, ...)
+    expert_subsample: int = 20  # every k-th pair of each demonstration from a random offset
+    # (openai/imitation's data_subsamp_freq, 20 there); 1: every pair
+    obs_norm: str = "expert"  # "expert": the policy's and value's observation statistics are
+    # the demonstrations' and stay fixed (openai/imitation's obsnorm_mode=expertdata); "online":
+    # running statistics of the policy's own observations
+    disc_input_norm: bool = True  # the discriminator standardizes observations and actions by
+    # its own running statistics of expert and policy pairs, started from the expert's
+    # (openai/imitation's); False: the policy's observation statistics, raw actions
     out: str | None = None  # None: runs/<env>-<time>
     resume: str | None = None  # a run directory to continue from its last checkpoint
     reward: str = "gail"  # "gail": imitate; "env": TRPO on the true reward (to train experts)
@@ -50,30 +62,37 @@ class Config:
     value_steps: int = 5
     checkpoint_every: int = 50
     rollout_stop_early: bool = True  # stop simulating once every episode has ended
-    min_total_sa: int = 0  # 0: one episode an env an iteration; else episodes back to back in
-    # each env until the batch holds at least this many state-action pairs (openai/imitation's
-    # min_total_sa, 50,000 there), every episode whole
+    min_total_sa: int = 50_000  # episodes: episodes back to back in each env until the batch
+    # holds at least this many state-action pairs (openai/imitation's, 50,000 there), every
+    # episode whole; 0: one episode an env an iteration
     chunk_samples: int = 1 << 20  # discriminator, value and policy passes run over slices of at most
     # this many samples (whole time steps), bounding their memory; same results up to float sums
     time_slices: int | None = None  # at least this many slices, so that those past the batch's
     # longest episode are skipped; None: 10 where episodes end early (hopper, walker2d,
-    # humanoid), 1 where they never do (reacher, halfcheetah)
+    # humanoid) and the sampler is episodes, else 1 (every step of a segment is valid)
 
     def resolved(self) -> Config:
         """This config with Table 1's presets filled in for the settings left at None."""
         t = envs.task(self.env)
+        num_envs = t.num_envs if self.num_envs is None else self.num_envs
         return dataclasses.replace(
             self,
+            num_envs=num_envs,
+            segment_steps=(-(-t.batch_pairs // num_envs) if self.segment_steps is None
+                           else self.segment_steps),
             lambda_cvar=t.lambda_cvar if self.lambda_cvar is None else self.lambda_cvar,
             iterations=t.iterations if self.iterations is None else self.iterations,
             expert_trajectories=(t.expert_trajectories if self.expert_trajectories is None
                                  else self.expert_trajectories),
-            time_slices=(10 if t.falls else 1) if self.time_slices is None else self.time_slices,
+            time_slices=((10 if t.falls and self.sampler == "episodes" else 1)
+                         if self.time_slices is None else self.time_slices),
         )
 
 
 _CHOICES = {
     "env": tuple(envs.TASKS),
+    "sampler": ("segments", "episodes"),
+    "obs_norm": ("expert", "online"),
     "reward": ("gail", "env"),
     "policy_std": ("network", "param"),
     "disc_cvar_grad": ("exact", "paper", "none"),
@@ -92,7 +111,8 @@ _RANGES = {  # key: (test, what the value must be)
     "disc_ent_coef": (lambda v: v >= 0.0, ">= 0"),
     "value_lr": (lambda v: v > 0.0, "> 0"),
 }
-_POSITIVE_INTS = ("num_envs", "iterations", "expert_trajectories", "cg_iters",
+_POSITIVE_INTS = ("num_envs", "segment_steps", "expert_subsample", "iterations",
+                  "expert_trajectories", "cg_iters",
                   "line_search_steps", "hidden", "disc_steps", "checkpoint_every", "chunk_samples",
                   "time_slices")
 _NON_NEGATIVE_INTS = ("seed", "value_steps", "min_total_sa")
@@ -135,6 +155,9 @@ def validate(cfg: Config) -> Config:
         value, low = getattr(cfg, key), 1 if key in _POSITIVE_INTS else 0
         if value is not None and value < low:
             raise ConfigError(f"{key}: must be >= {low}, got {value}")
+    if cfg.sampler == "segments" and cfg.disc_cvar_grad == "paper":
+        raise ConfigError("disc_cvar_grad: 'paper' (Appendix A.1) needs whole trajectories in "
+                          "the batch; use sampler=episodes, or disc_cvar_grad=exact")
     return cfg
 
 
@@ -182,5 +205,11 @@ def to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
+# What a run directory's config.json written before a key existed meant by its absence: the
+# behaviour of the code then, not today's default (every earlier run sampled whole episodes).
+_BEFORE_KEY = {"sampler": "episodes", "segment_steps": None, "expert_subsample": 1,
+               "obs_norm": "online", "disc_input_norm": False, "min_total_sa": 0}
+
+
 def from_dict(d: dict) -> Config:
-    return validate(Config(**d))
+    return validate(Config(**{**_BEFORE_KEY, **d}))

@@ -46,7 +46,9 @@ def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda: bool, valid=None)
     stays put when λ = 0 (`scale_by_lambda=True`). Both have the α-quantile of R as fixed point.
     """
     grad = nu_gradient(costs, nu, alpha, valid)
-    return nu - lr * (lam * grad if scale_by_lambda else grad)
+    new = nu - lr * (lam * grad if scale_by_lambda else grad)
+    # a sample with no trajectory (a segment in which none ended) says nothing of the quantile
+    return new if valid is None else jnp.where(jnp.any(valid), new, nu)
 
 
 def policy_weights(costs, nu, alpha, lam) -> jax.Array:

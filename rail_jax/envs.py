@@ -21,6 +21,9 @@ class Task:
     # MJX solver (iterations, line-search iterations); None keeps what brax's env sets.
     solver: tuple[int, int] | None = None
     falls: bool = True  # episodes end early when the body falls (Reacher and HalfCheetah never do)
+    # the segments sampler's batch: num_envs envs, enough steps each for batch_pairs pairs
+    num_envs: int = 1024
+    batch_pairs: int = 50_000  # openai/imitation's min_total_sa
 
 
 # Table 1 of the paper: training iterations, expert trajectories, lambda_CVaR.
@@ -30,7 +33,8 @@ class Task:
 # Walker2d and HalfCheetah 4/8, as accurate as their models' 4/50 (1/4 errs by 11 % and 3.4 %)
 # and 1.5x and 2.3x faster on CPU; Humanoid keeps brax's 1/4.
 TASKS: dict[str, Task] = {
-    "reacher": Task("reacher", 50, 200, 18, 0.25, falls=False),
+    # Reacher: 1,000 envs of one whole 50-step episode each
+    "reacher": Task("reacher", 50, 200, 18, 0.25, falls=False, num_envs=1000),
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8)),

@@ -3,6 +3,14 @@
 rollout → discriminator (Adam, with its CVaR term) → costs and R (eq. 6) with the updated D →
 GAE and value regression → TRPO on the standardized advantage minus the CVaR weights (eq. A.2)
 → ν step (eq. A.3) → normalizer update. λ_CVaR = 0 gives GAIL's update exactly.
+
+With sampler=segments a trajectory's steps can fall in several iterations' batches. Each step
+is costed once, by the discriminator of the iteration that sampled it (after that iteration's
+update), and the env carries its running R. The CVaR term then works on the trajectories that
+end in the batch: their R (the earlier steps' costs as constants, this batch's through D) gives
+ν's step, H_α and the discriminator's term, and their steps in this batch carry the policy
+weight (R − ν)⁺; their earlier steps served earlier policy steps and are not revisited, and the
+steps of trajectories still running at the cut carry none.
 """
 
 from __future__ import annotations
@@ -16,9 +24,18 @@ import optax
 from brax.training.acme import running_statistics
 from jax.flatten_util import ravel_pytree
 
-from rail_jax import advantages, chunks, cvar, envs, gail, metrics, networks, trpo
+from rail_jax import advantages, chunks, cvar, envs, expert_data, gail, metrics, networks, trpo
 from rail_jax.config import Config
-from rail_jax.rollout import Episodes, quota_horizon, rollout, rollout_quota, sum_by_episode
+from rail_jax.rollout import (
+    Episodes,
+    init_segments,
+    quota_horizon,
+    rollout,
+    rollout_quota,
+    rollout_segment,
+    running_episode,
+    sum_by_episode,
+)
 from rail_jax.state import HParams, TrainState
 
 
@@ -40,7 +57,13 @@ def make_nets(cfg: Config, env) -> Nets:
     hidden = (cfg.hidden, cfg.hidden)
     o, a = envs.observation_size(env), env.action_size
     return Nets(networks.make_policy(o, a, hidden, cfg.policy_std),
-                networks.make_value(o, hidden), networks.make_discriminator(o, a, hidden))
+                networks.make_value(o, hidden),
+                networks.make_discriminator(o, a, hidden, cfg.disc_input_norm))
+
+
+def disc_logits(cfg: Config, nets: Nets, state: TrainState, params, obs, act):
+    """D's logits of pairs, standardized as cfg.disc_input_norm says."""
+    return nets.disc.apply(state.disc_norm if cfg.disc_input_norm else state.norm, params, obs, act)
 
 
 def _optimizers(cfg: Config):
@@ -55,13 +78,16 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -
     key, kp, kv, kd = jax.random.split(key, 4)
     value, disc = nets.value.init(kv), nets.disc.init(kd)
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    o = envs.observation_size(env)
     state = TrainState(
         policy=nets.policy.init(kp), value=value, disc=disc,
         value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
         nu=f32(0.0 if cfg.nu_init is None else cfg.nu_init),
         hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
                    alpha=f32(cfg.alpha if alpha is None else alpha)),
-        norm=running_statistics.init_state(jnp.zeros((envs.observation_size(env),), jnp.float32)),
+        norm=running_statistics.init_state(jnp.zeros((o,), jnp.float32)),
+        disc_norm=running_statistics.init_state(jnp.zeros((o + env.action_size,), jnp.float32)),
+        sampler=init_segments(env, cfg.num_envs) if cfg.sampler == "segments" else None,
         key=key, iteration=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.float32),
     )
     # Python scalars (brax's normalizer holds one) and weak types would make the state that
@@ -78,12 +104,6 @@ def make_act_fn(nets: Nets, state: TrainState, deterministic: bool = False):
     return act
 
 
-def _flat_expert(demos: Demos):
-    n, t = demos.obs.shape[:2]
-    mask = jnp.arange(t)[None, :] < demos.length[:, None]
-    return demos.obs.reshape(n * t, -1), demos.act.reshape(n * t, -1), mask.reshape(-1)
-
-
 def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chunks: int,
                  live=None):
     """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5).
@@ -98,7 +118,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
     def loss_fn(params):
         def slice_sums(d):
             obs, act, mask, disc_t, episode = d
-            logits = nets.disc.apply(state.norm, params, obs, act)
+            logits = disc_logits(cfg, nets, state, params, obs, act)
             c = jnp.where(mask, gail.step_cost(logits), 0.0)
             return (gail.side_sums(logits, mask, True),
                     sum_by_episode(c * disc_t, episode, ep.mask.size),
@@ -106,10 +126,12 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
 
         policy, costs, cost_sums = chunks.chunked_sum(
             slice_sums, (ep.obs, ep.env_action, ep.mask, discount, ep.episode), n_chunks, live)
-        e_logits = nets.disc.apply(state.norm, params, e_obs, e_act)
+        e_logits = disc_logits(cfg, nets, state, params, e_obs, e_act)
         loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
                                         cfg.disc_ent_coef)
         if with_cvar and cfg.disc_cvar_grad != "none":
+            if ep.prefix_cost is not None:  # the earlier steps' costs, constants here
+                costs = costs + ep.prefix_cost
             h = cvar.disc_objective_from_sums(costs, cost_sums, ep.lengths.astype(jnp.float32),
                                               state.nu, state.hp.alpha, cfg.gamma,
                                               cfg.disc_cvar_grad, ep.valid_episodes())
@@ -195,14 +217,19 @@ def _first_nu(cfg, nets, state, ep: Episodes):
     """ν₀ = VaR_α of the first batch's trajectory costs R, the minimizer of H_α on that sample
     (nu_init=None). Not the default: with lr 0.01, ν then trails a quantile that moves far faster
     than it can, and RAIL stops learning (README, Status)."""
-    logits = nets.disc.apply(state.norm, state.disc, ep.obs, ep.env_action)
-    return metrics.var_cvar(trajectory_costs(cfg, ep, gail.step_cost(logits)), state.hp.alpha,
-                            ep.valid_episodes())[0]
+    logits = disc_logits(cfg, nets, state, state.disc, ep.obs, ep.env_action)
+    valid = ep.valid_episodes()
+    var = metrics.var_cvar(trajectory_costs(cfg, ep, gail.step_cost(logits)), state.hp.alpha,
+                           valid)[0]
+    # a first segment in which no episode ended leaves ν at 0
+    return var if valid is None else jnp.where(jnp.any(valid), var, 0.0)
 
 
 def trajectory_costs(cfg, ep: Episodes, step_cost):
-    """R (paper eq. 6) of each episode of `ep` (see `Episodes.episode_sum`)."""
-    return cvar.discounted_cost(step_cost, ep.mask, cfg.gamma, ep.step, ep.episode)
+    """R (paper eq. 6) of each episode of `ep` (see `Episodes.episode_sum`), with what its steps
+    before this batch added (sampler=segments)."""
+    r = cvar.discounted_cost(step_cost, ep.mask, cfg.gamma, ep.step, ep.episode)
+    return r if ep.prefix_cost is None else r + ep.prefix_cost
 
 
 def _by_step(ep: Episodes, x):
@@ -234,8 +261,9 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
     length = envs.task(cfg.env).episode_length
-    quota = -(-cfg.min_total_sa // cfg.num_envs)  # 0: one episode an env
-    horizon = quota_horizon(length, quota) if quota else length
+    segments = cfg.sampler == "segments"
+    quota = 0 if segments else -(-cfg.min_total_sa // cfg.num_envs)  # 0: one episode an env
+    horizon = cfg.segment_steps if segments else quota_horizon(length, quota) if quota else length
     n_chunks = chunks.count(horizon, cfg.num_envs, cfg.chunk_samples, cfg.time_slices)
 
     def live(ep: Episodes):
@@ -243,15 +271,27 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     imitate = cfg.reward == "gail"
     if imitate and demos is None:
         raise ValueError("reward='gail' needs expert demonstrations")
-    expert = _flat_expert(demos) if imitate else None
+    expert = expert_data.flat(expert_data.subsample(demos, cfg.expert_subsample)) if imitate else None
     with_cvar = with_cvar and imitate
+    # reward=env (training an expert) has no demonstrations: its statistics are the policy's own
+    expert_norm = cfg.obs_norm == "expert" and imitate
+    if expert_norm:
+        obs_stats = expert_data.statistics(expert[0], expert[2])
+    if imitate and cfg.disc_input_norm:
+        pair_stats = expert_data.statistics(jnp.concatenate(expert[:2], -1), expert[2])
 
     def do_rollout(state: TrainState):
+        if expert_norm:
+            state = state.replace(norm=obs_stats)
         key, k_roll = jax.random.split(state.key)
         act = make_act_fn(nets, state)
-        ep = (rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name) if quota
-              else rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early,
-                           axis_name))
+        if segments:
+            ep, carry = rollout_segment(env, act, k_roll, state.sampler, cfg.segment_steps, length)
+            state = state.replace(sampler=carry)
+        elif quota:
+            ep = rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name)
+        else:
+            ep = rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early, axis_name)
         state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
@@ -262,9 +302,19 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         if not imitate:
             return state, -ep.reward, ep.reward, {}
         m = {}
+        if cfg.disc_input_norm:
+            # openai/imitation: started from the expert's pairs, then updated by each batch's
+            # policy and expert pairs before D's steps
+            norm = jax.tree.map(lambda a, b: jnp.where(state.iteration == 0, a, b), pair_stats,
+                                state.disc_norm)
+            norm = running_statistics.update(norm, jnp.concatenate([ep.obs, ep.env_action], -1),
+                                             weights=ep.mask.astype(jnp.float32))
+            norm = running_statistics.update(norm, jnp.concatenate(expert[:2], -1),
+                                             weights=expert[2].astype(jnp.float32))
+            state = state.replace(disc_norm=norm)
         disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
             cfg, nets, state, ep, expert, with_cvar, n_chunks, live(ep))
-        logits = nets.disc.apply(state.norm, disc, ep.obs, ep.env_action)
+        logits = disc_logits(cfg, nets, state, disc, ep.obs, ep.env_action)
         step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
 
@@ -277,6 +327,12 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             bootstrap = value_of(ep.final_obs, jnp.ones((cfg.num_envs,), jnp.float32))
             adv, targets = advantages.gae(rewards, values, bootstrap, ep.terminated, ep.mask,
                                           cfg.gamma, cfg.gae_lambda)
+        elif ep.next_obs is not None:
+            time_frac = ep.step.astype(jnp.float32) / length
+            values = value_of(ep.obs, time_frac)
+            next_values = value_of(ep.next_obs, (ep.step + 1).astype(jnp.float32) / length)
+            adv, targets = advantages.gae_segments(rewards, values, next_values, ep.terminated,
+                                                   ep.ends, cfg.gamma, cfg.gae_lambda)
         else:
             time_frac = ep.step.astype(jnp.float32) / length
             values = value_of(ep.obs, time_frac)
@@ -298,6 +354,8 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             valid = ep.valid_episodes()
             traj_cost = trajectory_costs(cfg, ep, step_cost)
             w = cvar.policy_weights(traj_cost, state.nu, state.hp.alpha, state.hp.lambda_cvar)
+            if valid is not None:  # no weight for a trajectory still running at the cut
+                w = jnp.where(valid, w, 0.0)
             adv = jnp.where(ep.mask, adv - _by_step(ep, w), 0.0)
             nu = cvar.nu_step(state.nu, traj_cost, state.hp.alpha, state.hp.lambda_cvar,
                               cfg.nu_lr, cfg.nu_scale_by_lambda, valid)
@@ -309,22 +367,32 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         return state.replace(policy=policy, nu=nu), m
 
     def do_finish(state: TrainState, ep: Episodes, step_cost):
-        norm = running_statistics.update(state.norm, ep.obs, weights=ep.mask.astype(jnp.float32))
+        if not expert_norm:
+            state = state.replace(norm=running_statistics.update(
+                state.norm, ep.obs, weights=ep.mask.astype(jnp.float32)))
         valid = ep.valid_episodes()
-        returns = ep.returns
+        returns, traj_cost = ep.returns, trajectory_costs(cfg, ep, step_cost)
+        if segments:  # the running episodes' R, with this batch's steps costed by the new D
+            state = state.replace(sampler=state.sampler._replace(
+                cost=running_episode(ep, traj_cost)))
         var, cvar_true = metrics.var_cvar(-returns, state.hp.alpha, valid)
         steps = state.env_steps + ep.mask.sum().astype(jnp.float32)
+        n = ep.mask.shape[1] if valid is None else jnp.sum(valid)
+        # a segment in which no episode ended has no episode statistics
+        of_episodes = lambda x: jnp.where(n > 0, x, jnp.nan)  # noqa: E731
         m = {
-            "train/return_mean": cvar.sample_mean(returns, valid),
-            "train/return_std": _std(returns, valid),
-            "train/episode_length": cvar.sample_mean(ep.lengths.astype(jnp.float32), valid),
-            "train/gail_cost_mean": cvar.sample_mean(trajectory_costs(cfg, ep, step_cost), valid),
-            "train/true_cost_var": var,
-            "train/true_cost_cvar": cvar_true,
+            "train/return_mean": of_episodes(cvar.sample_mean(returns, valid)),
+            "train/return_std": of_episodes(_std(returns, valid)),
+            "train/episode_length": of_episodes(cvar.sample_mean(ep.lengths.astype(jnp.float32),
+                                                                 valid)),
+            "train/gail_cost_mean": of_episodes(cvar.sample_mean(traj_cost, valid)),
+            "train/true_cost_var": of_episodes(var),
+            "train/true_cost_cvar": of_episodes(cvar_true),
+            "train/episodes": jnp.asarray(n, jnp.float32),
             "train/nu": state.nu,
             "train/env_steps": steps,
         }
-        return state.replace(norm=norm, iteration=state.iteration + 1, env_steps=steps), m
+        return state.replace(iteration=state.iteration + 1, env_steps=steps), m
 
     return Phases(do_rollout, do_discriminator, do_value, do_policy, do_finish)
 

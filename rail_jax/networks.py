@@ -68,16 +68,22 @@ def make_value(obs_size: int, hidden: Sequence[int]) -> Network:
     return Network(init, apply)
 
 
-def make_discriminator(obs_size: int, act_size: int, hidden: Sequence[int]) -> Network:
+def make_discriminator(obs_size: int, act_size: int, hidden: Sequence[int],
+                       input_norm: bool = False) -> Network:
     """D(s, a) as a logit: sigmoid(logit) is D_π, the probability that (s, a) came from the
-    policy rather than the expert."""
+    policy rather than the expert. input_norm=True: `apply`'s statistics are of the pair
+    (s, a) and standardize both, as openai/imitation's discriminator does; else they are the
+    observation statistics and actions enter raw."""
     mlp = _mlp(1, hidden)
 
     def init(key):
         return mlp.init(key, jnp.zeros((1, obs_size + act_size)))
 
     def apply(norm, params, obs, act):
-        x = jnp.concatenate([running_statistics.normalize(obs, norm), act], -1)
+        if input_norm:
+            x = running_statistics.normalize(jnp.concatenate([obs, act], -1), norm)
+        else:
+            x = jnp.concatenate([running_statistics.normalize(obs, norm), act], -1)
         return mlp.apply(params, x)[..., 0]
 
     return Network(init, apply)

@@ -1,12 +1,15 @@
-"""Complete episodes, many at once: one loop over a vmapped env.step (Algorithm 1, line 3).
+"""Batches of steps, many envs at once: one loop over a vmapped env.step (Algorithm 1, line 3).
 
 `rollout` runs one episode in each env; `rollout_quota` runs episodes back to back in each env
-until the batch holds a number of state-action pairs, as openai/imitation samples them."""
+until the batch holds a number of state-action pairs, as openai/imitation samples them (the
+`episodes` sampler); `rollout_segment` steps envs whose states persist across iterations a
+fixed number of steps, resetting each at its episode's end (the `segments` sampler, brax PPO's
+shape)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,23 +35,38 @@ class Episodes(NamedTuple):
     ends: jax.Array | None = None  # [T, B] its episode ends here, by the env or the time limit
     cut: jax.Array | None = None  # [T, B] which row of cut_obs follows a time-limit end, else -1
     cut_obs: jax.Array | None = None  # [T // length, B, Do] the states after time-limit ends
+    # rollout_segment only (None otherwise), with episode, step and ends as above:
+    next_obs: jax.Array | None = None  # [T, B, Do] s_{t+1} before any reset: the bootstrap
+    # state at the segment's cut and at a time-limit end
+    complete: jax.Array | None = None  # [E] the id's episode ended in this batch
+    prefix_return: jax.Array | None = None  # [E] its true return before this batch
+    prefix_cost: jax.Array | None = None  # [E] its R (eq. 6) before this batch
+    prefix_length: jax.Array | None = None  # [E] its steps before this batch
 
     def episode_sum(self, x):
         """Σ of [T, B] x over each episode's valid steps: [B] one per column, or [T·B] by id."""
         return sum_by_episode(jnp.where(self.mask, x, 0.0), self.episode, self.mask.size)
 
     def valid_episodes(self):
-        """[E] which entries of `episode_sum` are episodes (None: all are)."""
+        """[E] which entries of `episode_sum` are whole episodes (None: all are): with segments,
+        those that ended in this batch."""
+        if self.complete is not None:
+            return self.complete
         return None if self.episode is None else self.episode_sum(jnp.ones(self.mask.shape)) > 0
+
+    def _with_prefix(self, x, prefix):
+        return x if prefix is None else x + prefix
 
     @property
     def returns(self):
-        return self.episode_sum(self.reward)
+        return self._with_prefix(self.episode_sum(self.reward), self.prefix_return)
 
     @property
     def lengths(self):
-        return (jnp.sum(self.mask, axis=0) if self.episode is None
-                else self.episode_sum(jnp.ones(self.mask.shape)).astype(jnp.int32))
+        if self.episode is None:
+            return jnp.sum(self.mask, axis=0)
+        n = self.episode_sum(jnp.ones(self.mask.shape)).astype(jnp.int32)
+        return self._with_prefix(n, self.prefix_length)
 
 
 def sum_by_episode(x, episode, num: int):
@@ -186,3 +204,88 @@ def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: 
     *steps, episode, t_ep, ends, cut = out
     return Episodes(*steps, final_obs=jnp.zeros_like(carry[0].obs), episode=episode, step=t_ep,
                     ends=ends, cut=jnp.where(steps[-1], cut, -1), cut_obs=carry[-1])
+
+
+class SegmentCarry(NamedTuple):
+    """What `rollout_segment` carries from one iteration to the next, per env [B]."""
+
+    env_state: Any  # the brax State the env's next step starts from (unless `first`)
+    first: jax.Array  # its next step starts a new episode, from a fresh reset
+    step: jax.Array  # that step's index within its episode
+    ret: jax.Array  # true return of its running episode so far
+    cost: jax.Array  # R (eq. 6) of its running episode so far; the learner adds each batch's
+
+
+def init_segments(env, num_envs: int) -> SegmentCarry:
+    """Every env about to start an episode. The state is a placeholder of the right shapes and
+    types (zeros, no simulation): `first` makes the first step take a fresh reset instead."""
+    shapes = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), num_envs))
+    zeros = jnp.zeros((num_envs,), jnp.float32)
+    return SegmentCarry(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes),
+                        jnp.ones((num_envs,), bool), jnp.zeros((num_envs,), jnp.int32), zeros, zeros)
+
+
+def rollout_segment(env, act_fn: Callable, key: jax.Array, carry: SegmentCarry, steps: int,
+                    length: int) -> tuple[Episodes, SegmentCarry]:
+    """`steps` steps of every env, from where the last segment left it; an env whose episode
+    ends (terminated by the env, or at `length` steps) starts another at its next step.
+
+    Resets are lazy and drawn once a segment: an env starting an episode takes the state of its
+    column in one batch of resets from this segment's key, so an env that starts two episodes
+    within a segment starts both from the same state (the policy's noise still parts them), and
+    the simulation pays one reset a segment instead of one a step. The keys are split as
+    `rollout` splits them, so where every env starts an episode at the segment's start and it
+    lasts `steps` = `length` steps, the batch is `rollout`'s.
+
+    Episode ids are as in `rollout_quota` (slot·B + column, slot 0 the episode running at the
+    segment's start); `complete` marks those that end in the segment and the prefix fields hold
+    what their steps before it added. Every step of the batch is valid (mask all True).
+    """
+    num_envs = carry.first.shape[0]
+    cols = jnp.arange(num_envs)
+    reset_key, scan_key = jax.random.split(key)
+    fresh = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    keys = jax.random.split(scan_key, steps)
+
+    def pick(take, new, old):
+        return jax.tree.map(lambda n, o: jnp.where(take.reshape((-1,) + (1,) * (o.ndim - 1)),
+                                                   n, o).astype(o.dtype), new, old)
+
+    def step(c, k):
+        state, first, t_ep, slot = c
+        state = pick(first, fresh, state)
+        t_ep = jnp.where(first, 0, t_ep)
+        obs = state.obs
+        action, mean, log_std = act_fn(obs, k)
+        env_action = jnp.clip(action, -1.0, 1.0)
+        # the carry keeps its own (strong) types: brax's step returns some weak-typed leaves
+        nxt = jax.tree.map(lambda n, o: n.astype(o.dtype), jax.vmap(env.step)(state, env_action),
+                           state)
+        done = nxt.done > 0
+        end = done | (t_ep == length - 1)
+        out = (obs, action, env_action, mean, log_std, nxt.reward, done, slot * num_envs + cols,
+               t_ep, end, nxt.obs)
+        return (nxt, end, t_ep + 1, slot + end), out
+
+    (state, first, t_next, _), out = jax.lax.scan(
+        step, (carry.env_state, carry.first, carry.step, jnp.zeros((num_envs,), jnp.int32)), keys)
+    obs, action, env_action, mean, log_std, reward, done, episode, t_ep, ends, next_obs = out
+    n_ids = steps * num_envs
+
+    def slot0(x):
+        return jnp.zeros((n_ids,), x.dtype).at[:num_envs].set(jnp.where(carry.first, 0, x))
+
+    ep = Episodes(obs, action, env_action, mean, log_std, reward, done,
+                  jnp.ones(done.shape, bool), final_obs=state.obs, episode=episode, step=t_ep,
+                  ends=ends, next_obs=next_obs,
+                  complete=sum_by_episode(ends.astype(jnp.int32), episode, n_ids) > 0,
+                  prefix_return=slot0(carry.ret), prefix_cost=slot0(carry.cost),
+                  prefix_length=slot0(carry.step))
+    carry = SegmentCarry(state, first, t_next, running_episode(ep, ep.returns), carry.cost)
+    return ep, carry
+
+
+def running_episode(ep: Episodes, per_episode):
+    """[B] each column's entry of the [E] `per_episode` for the episode still running at the
+    segment's end (0 where the column's last step ended one)."""
+    return jnp.where(ep.ends[-1], 0.0, per_episode[ep.episode[-1]])

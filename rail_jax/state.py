@@ -26,7 +26,9 @@ class TrainState:
     disc_opt: Any
     nu: jax.Array
     hp: HParams
-    norm: running_statistics.RunningStatisticsState
+    norm: running_statistics.RunningStatisticsState  # of observations: policy and value
+    disc_norm: running_statistics.RunningStatisticsState  # of (obs, action): discriminator
+    sampler: Any  # rollout.SegmentCarry (sampler=segments), or None
     key: jax.Array
     iteration: jax.Array
     env_steps: jax.Array
