@@ -1,0 +1,198 @@
+"""Does the default imitator imitate? GAIL and RAIL (Table 1's λ) × seeds as one vmapped sweep,
+evaluated on 1,000 stochastic episodes each; optionally one plain `rail_jax.train` run timed from
+its command's start, and brax's PPO on the true reward as the anchor. Writes
+OUT/NAME.json (the keys issue 73 lists), OUT/NAME.png and the seed-0 policies as run
+directories OUT/NAME/gail/ and OUT/NAME/rail/ (policy and normalizers only).
+
+    python experiments/imitation.py env=hopper [seeds=3] [parts=members,single,ppo] \
+        [max_seconds=S] [episodes=1000] [out=experiments/results/imitation] [key=value ...]
+
+Other key=value pairs are rail_jax.train's settings (iterations=..., num_envs=...).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rail_jax import checkpoint, demos, envs, learner, policies, ppo, provenance, sweep
+from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
+
+TOOL_KEYS = {"seeds": "3", "parts": "members,single,ppo", "max_seconds": "", "episodes": "1000",
+             "out": "experiments/results/imitation"}
+
+
+def goal(task: str, expert: float) -> float:
+    """The return issue 73 asks for: 90 % of the expert's, within 1.0 of it on Reacher."""
+    return expert - 1.0 if task == "reacher" else 0.9 * expert
+
+
+def curve(run_dir: Path) -> list[list[float]]:
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return [[r["iteration"], r["train/wall_s"], r["train/env_steps"], r["train/return_mean"]]
+            for r in rows]
+
+
+def first_reaching(points: list[list[float]], target: float) -> float | None:
+    """Wall seconds of the first point whose training return reaches `target` (NaN-free)."""
+    return next((p[1] for p in points if p[3] == p[3] and p[3] >= target), None)
+
+
+def evaluate(cfg: Config, run_dirs: list[Path], episodes: int, seed: int = 1234):
+    """Mean true return and a 95 % normal interval of each run's last policy."""
+    agents = [policies.load(d) for d in run_dirs]
+    keys = [jax.random.PRNGKey(seed + i) for i in range(len(agents))]
+    out = []
+    for r in policies.returns_of(agents, episodes, keys, deterministic=False):
+        out.append((float(r.mean()), float(1.96 * r.std(ddof=1) / np.sqrt(len(r)))))
+    return out
+
+
+def strip(cfg: Config, src: Path, dst: Path) -> None:
+    """A run directory that policies.load reads, with what acting needs: the policy and the
+    normalizers; the rest of the state is zeroed (it compresses to nothing)."""
+    env = envs.make(cfg.env)
+    like = jax.eval_shape(lambda: learner.init_state(cfg, env, jax.random.PRNGKey(0)))
+    state = checkpoint.restore(src, like)
+    keep = {"policy", "norm", "disc_norm", "hp", "nu", "iteration", "env_steps"}
+    state = state.replace(**{f.name: jax.tree.map(jnp.zeros_like, getattr(state, f.name))
+                             for f in dataclasses.fields(state) if f.name not in keep})
+    dst.mkdir(parents=True, exist_ok=True)
+    (dst / "config.json").write_text(json.dumps(to_dict(cfg), indent=2))
+    with checkpoint.manager(dst) as mngr:
+        checkpoint.save(mngr, int(state.iteration), state)
+
+
+def members_part(cfg: Config, seeds: int, max_seconds, episodes: int, expert_return: float,
+                 work: Path, out: Path) -> list[dict]:
+    ms = ([sweep.Member(0.0, cfg.alpha, s) for s in range(seeds)]
+          + [sweep.Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
+    scfg = dataclasses.replace(cfg, out=str(work / "sweep"))
+    sweep.run(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
+    dirs = [work / "sweep" / f"member-{i:02d}" for i in range(len(ms))]
+    scores = evaluate(cfg, dirs, episodes)
+    rows = []
+    for m, d, (mean, ci) in zip(ms, dirs, scores, strict=True):
+        c = curve(d)
+        alg = "gail" if m.lambda_cvar == 0 else "rail"
+        rows.append(dict(algorithm=alg, seed=m.seed, lambda_cvar=m.lambda_cvar, mean_return=mean,
+                         ci95=ci, wall_s=c[-1][1], iterations=c[-1][0],
+                         time_to_90_s=first_reaching(c, goal(cfg.env, expert_return)), curve=c))
+        if m.seed == 0:
+            mcfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, seed=0, out=None)
+            strip(mcfg, d, out / cfg.env / alg)
+    return rows
+
+
+def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict:
+    """One GAIL run alone, as a user runs it, timed from the command's start."""
+    run_dir = work / "single"
+    cmd = [sys.executable, "-m", "rail_jax.train", f"env={cfg.env}", "lambda_cvar=0",
+           f"out={run_dir}", *argv]
+    t0 = time.time()
+    subprocess.run(cmd, check=True)
+    wall = time.time() - t0
+    (mean, ci), = evaluate(cfg, [run_dir], episodes)
+    return dict(algorithm="gail", seed=0, wall_s=wall, mean_return=mean, ci95=ci,
+                command=" ".join(["python -m rail_jax.train", *cmd[3:-1 - len(argv)], *argv]),
+                curve=curve(run_dir))
+
+
+def ppo_part(task: str, target: float, max_seconds) -> dict:
+    """brax's PPO on the true reward: wall seconds (compile included) to `target`."""
+    points, t0 = [], time.time()
+
+    def progress(step, m):
+        points.append([int(step), time.time() - t0, float(m.get("eval/episode_reward", np.nan))])
+        print(f"ppo {step:>12,} steps {points[-1][1]:7.1f} s return {points[-1][2]:9.2f}", flush=True)
+
+    overrides = {}
+    if max_seconds:  # brax's PPO has no wall-clock stop; bound its steps by a rough rate
+        overrides["num_timesteps"] = min(ppo.PUBLISHED[task]["num_timesteps"], int(max_seconds * 4e5))
+    ppo.train(task, progress_fn=progress, **overrides)
+    reached = next((p for p in points if p[2] >= target), None)
+    return {"return": target, "wall_s": None if reached is None else reached[1],
+            "steps": None if reached is None else reached[0], "curve": points}
+
+
+def plot(path: Path, result: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    colors = {"gail": "tab:blue", "rail": "tab:red"}
+    for m in result.get("members", []):
+        c = np.array(m["curve"], dtype=float)
+        ax.plot(c[:, 1], c[:, 3], color=colors[m["algorithm"]], alpha=0.7,
+                label=f"{m['algorithm'].upper()}" if m["seed"] == 0 else None)
+    if result.get("ppo"):
+        c = np.array(result["ppo"]["curve"], dtype=float)
+        if len(c):
+            ax.plot(c[:, 1], c[:, 2], color="tab:green", label="PPO (true reward)")
+    ax.axhline(result["expert_return"], color="k", ls="--", lw=1, label="expert")
+    ax.set(xlabel="wall-clock (s)", ylabel="mean return", title=result["task"])
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> int:
+    tool = dict(TOOL_KEYS)
+    rest = []
+    for a in argv:
+        k, sep, v = a.partition("=")
+        if sep and k in tool:
+            tool[k] = v
+        else:
+            rest.append(a)
+    try:
+        cfg = parse_overrides(rest).resolved()
+        _, meta = demos.load(Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env))
+    except (ConfigError, demos.DemoError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    passed = [a for a in rest if not a.startswith("env=")]
+    expert_return = float(meta["expert_return_mean"])
+    parts = tool["parts"].split(",")
+    max_seconds = float(tool["max_seconds"]) if tool["max_seconds"] else None
+    out = Path(tool["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
+    result = {"task": cfg.env, "expert_return": expert_return, "goal_return": goal(cfg.env, expert_return),
+              "card": started["card"], "commit": started["commit"],
+              "command": started["command"], "date": started["date"],
+              "config": to_dict(dataclasses.replace(cfg, out=None))}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        if "members" in parts:
+            result["members"] = members_part(cfg, int(tool["seeds"]), max_seconds,
+                                             int(tool["episodes"]), expert_return, work, out)
+        if "single" in parts:
+            result["single_run"] = single_part(cfg, passed, int(tool["episodes"]), work)
+        if "ppo" in parts:
+            gail = [m["mean_return"] for m in result.get("members", []) if m["algorithm"] == "gail"]
+            target = float(np.mean(gail)) if gail else goal(cfg.env, expert_return)
+            result["ppo"] = ppo_part(cfg.env, target, max_seconds)
+    (out / f"{cfg.env}.json").write_text(json.dumps(result, indent=1))
+    plot(out / f"{cfg.env}.png", result)
+    for m in result.get("members", []):
+        print(f"{m['algorithm']} seed {m['seed']}: {m['mean_return']:.1f} ± {m['ci95']:.1f} "
+              f"(expert {expert_return:.1f}) in {m['wall_s']:.0f} s, {m['iterations']} iterations; "
+              f"to goal {m['time_to_90_s']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
