@@ -45,7 +45,8 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
 
     t0, expert_dir = time.time(), work / "expert"
     cfg = Config(env="hopper", reward="env", num_envs=num_envs, iterations=10_000,
-                 out=str(expert_dir), checkpoint_every=5).resolved()
+                 sampler="episodes", min_total_sa=0, out=str(expert_dir),
+                 checkpoint_every=5).resolved()
 
     class Done(Exception):
         pass

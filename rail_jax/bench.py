@@ -148,8 +148,9 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
     sweep_members=0 leaves the sweep out. `report` gets the record so far after each part, so
     a command cut short keeps what it measured; the parts run from the most to the least
     needed (simulation, training, sweep, PPO, phases)."""
-    cfg = Config(env=env_name, num_envs=num_envs, rollout_stop_early=False,
-                 time_slices=1).resolved()
+    # whole episodes of the full length in every env: the batch is num_envs × the episode length
+    cfg = Config(env=env_name, num_envs=num_envs, sampler="episodes", min_total_sa=0,
+                 rollout_stop_early=False, time_slices=1).resolved()
     env, length = envs.make(env_name), envs.task(env_name).episode_length
     try:
         expert = load_demos(cfg)

@@ -50,7 +50,9 @@ class Config:
     cg_damping: float = 0.1
     cg_iters: int = 10
     line_search_steps: int = 10
-    policy_std: str = "network"  # "network": the paper's 2·Da outputs; "param": openai/imitation's
+    policy_std: str = "param"  # "param": a state-independent log-std vector, as the authors'
+    # code (openai/imitation's GaussianPolicy) has; "network": the 2·Da outputs the paper's §4
+    # describes
     policy_ent_coef: float = 0.0
     hidden: int = 100  # width of both hidden layers of every network
     disc_lr: float = 0.01

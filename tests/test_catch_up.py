@@ -19,7 +19,7 @@ spec.loader.exec_module(catch_up)
 
 
 def test_lagging_members_train_to_the_leaders_iteration(tmp_path):
-    cfg = Config(env="reacher", num_envs=4, iterations=4, value_steps=1, checkpoint_every=1,
+    cfg = Config(env="reacher", num_envs=4, segment_steps=10, iterations=4, value_steps=1, checkpoint_every=1,
                  out=str(tmp_path)).resolved()
     ms = sweep.members([0.0, 0.25], [0.9], [0])
     assert sweep.run(cfg, ms, load_demos(cfg), progress=False, until=3) is None

@@ -67,7 +67,7 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
     # The value update and the policy's surrogate, its gradient, the KL and the Fisher-vector
     # product agree to float rounding. (Whole TRPO steps differ by several percent: 10 float32
     # CG iterations amplify 1e-7 differences in g and Fv, so steps are not compared.)
-    cfg = Config(env="reacher", num_envs=8, value_steps=2)
+    cfg = Config(env="reacher", num_envs=8, value_steps=2, sampler="episodes", min_total_sa=0)
     sliced = dataclasses.replace(cfg, chunk_samples=8 * 10)  # 5 slices of 10 steps
     whole, part = (learner.make_phases(c, reacher, reacher_demos[0]) for c in (cfg, sliced))
     s, ep = whole.rollout(learner.init_state(cfg, reacher, jax.random.PRNGKey(3)))
@@ -109,7 +109,8 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
 
 def test_slicing_bounds_the_policy_phase_memory(reacher, reacher_demos):
     def temp_bytes(chunk_samples):
-        cfg = Config(env="reacher", num_envs=512, chunk_samples=chunk_samples)
+        cfg = Config(env="reacher", num_envs=512, chunk_samples=chunk_samples,
+                     sampler="episodes", min_total_sa=0)
         p = learner.make_phases(cfg, reacher, reacher_demos[0])
         st = jax.eval_shape(lambda: learner.init_state(cfg, reacher, jax.random.PRNGKey(0)))
         st, ep = jax.eval_shape(p.rollout, st)
@@ -123,7 +124,8 @@ def test_slicing_bounds_the_policy_phase_memory(reacher, reacher_demos):
 
 def test_hopper_passes_skip_the_padding_and_match_the_whole_batch(hopper):
     # A fresh policy falls within tens of Hopper's 1000 steps, so most slices are skipped.
-    cfg = Config(env="hopper", num_envs=8, value_steps=2, time_slices=1)
+    cfg = Config(env="hopper", num_envs=8, value_steps=2, time_slices=1, sampler="episodes",
+                 min_total_sa=0)
     d, _ = demos.load(demos.shipped_path("hopper"), "hopper")
     whole, part = (learner.make_phases(c, hopper, d)
                    for c in (cfg, dataclasses.replace(cfg, time_slices=None)))

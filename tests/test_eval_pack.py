@@ -33,7 +33,7 @@ eval_pack, reproduce = _load("eval_pack"), _load("reproduce")
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     work = tmp_path_factory.mktemp("trained") / "work"
-    cfg = Config(env="reacher", num_envs=4, iterations=3, value_steps=1, checkpoint_every=1,
+    cfg = Config(env="reacher", num_envs=4, segment_steps=10, iterations=3, value_steps=1, checkpoint_every=1,
                  out=str(work)).resolved()
     assert sweep.run(cfg, sweep.members([0.0, 0.25], [0.9], [0]), load_demos(cfg), progress=False)
     return work

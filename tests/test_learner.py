@@ -8,7 +8,8 @@ from rail_jax import learner
 from rail_jax.config import Config
 from rail_jax.rollout import rollout
 
-TINY = Config(env="reacher", num_envs=8, iterations=2, value_steps=2)
+TINY = Config(env="reacher", num_envs=8, iterations=2, value_steps=2, sampler="episodes",
+              min_total_sa=0)
 
 
 def _step(cfg, env, demos, with_cvar=True):

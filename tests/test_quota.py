@@ -117,7 +117,7 @@ def test_quota_of_whole_episodes_trains_as_the_episode_batch(reacher, reacher_de
     """Reacher's episodes all last 50 steps, so min_total_sa = 50 an env is one episode an env:
     the same batch in a longer buffer, and the same iteration up to float sums."""
     cfg = Config(env="reacher", num_envs=8, iterations=2, value_steps=2, lambda_cvar=5.0,
-                 nu_init=None)
+                 nu_init=None, sampler="episodes", min_total_sa=0)
     quota = dataclasses.replace(cfg, min_total_sa=8 * 50)
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(5))
     a, b = s0, s0
@@ -135,7 +135,8 @@ def test_quota_of_whole_episodes_trains_as_the_episode_batch(reacher, reacher_de
 def test_quota_batches_hold_the_pairs_asked_for(hopper):
     """Hopper's random episodes end early: several a column, at least min_total_sa pairs, and
     the per-episode statistics count each of them once."""
-    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 60)
+    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 60,
+                 sampler="episodes")
     state = learner.init_state(cfg, hopper, jax.random.PRNGKey(0))
     state, m = jax.jit(learner.make_train_step(cfg, hopper))(state)
     assert float(m["train/env_steps"]) >= 240
@@ -147,7 +148,8 @@ def test_sweep_members_of_a_quota_batch_train_as_alone(hopper):
     """Under a sweep's vmap the members' loops stop together and their resets share one test;
     each member's iteration is still its own."""
     from rail_jax import sweep
-    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 40)
+    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 40,
+                 sampler="episodes")
     ms = sweep.members([0.0], [0.9], [0, 1])
     _, together = jax.jit(sweep.make_step(cfg, hopper))(sweep.init_states(cfg, hopper, ms))
     step = jax.jit(learner.make_train_step(cfg, hopper))

@@ -9,7 +9,7 @@ import numpy as np
 from rail_jax import learner, sweep
 from rail_jax.config import Config
 
-CFG = Config(env="reacher", num_envs=4, iterations=2, value_steps=1).resolved()
+CFG = Config(env="reacher", num_envs=4, segment_steps=30, iterations=2, value_steps=1).resolved()
 
 
 def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):

@@ -19,7 +19,7 @@ spec.loader.exec_module(weighted_episodes)
 
 
 def _run_dir(tmp_path, reacher, nu, **overrides):
-    cfg = Config(env="reacher", num_envs=4, lambda_cvar=0.25, **overrides)
+    cfg = Config(env="reacher", num_envs=4, segment_steps=10, lambda_cvar=0.25, **overrides)
     state = learner.init_state(cfg, reacher, jax.random.PRNGKey(1))
     state = state.replace(nu=jax.numpy.float32(nu))
     (tmp_path / "config.json").write_text(json.dumps(to_dict(cfg)))
