@@ -21,8 +21,10 @@ class Task:
     # MJX solver (iterations, line-search iterations); None keeps what brax's env sets.
     solver: tuple[int, int] | None = None
     falls: bool = True  # episodes end early when the body falls (Reacher and HalfCheetah never do)
-    # the segments sampler's batch: num_envs envs, enough steps each for batch_pairs pairs
-    num_envs: int = 1024
+    # the segments sampler's batch: num_envs envs, enough steps each for batch_pairs pairs.
+    # Fewer envs make longer segments: fewer steps bootstrap from the critic at the cut, and the
+    # GPU, latency-bound, takes longer an iteration (see README, "Batch and sampler").
+    num_envs: int = 256
     batch_pairs: int = 50_000  # openai/imitation's min_total_sa
 
 
@@ -38,7 +40,8 @@ TASKS: dict[str, Task] = {
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8)),
-    "humanoid": Task("humanoid", 1000, 1500, 240, 0.75),
+    # Humanoid: 1,024 envs × 49 steps, so that Table 1's 1,500 iterations fit 15 minutes
+    "humanoid": Task("humanoid", 1000, 1500, 240, 0.75, num_envs=1024),
 }
 
 

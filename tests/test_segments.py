@@ -55,21 +55,22 @@ def test_train_steps_on_whole_episode_segments_equal_the_episode_sampler(reacher
         cfg = _whole_episode_config(sampler)
         step = jax.jit(learner.make_train_step(cfg, reacher, d))
         s = learner.init_state(cfg, reacher, jax.random.PRNGKey(3))
-        logs[sampler] = []
+        logs[sampler], states[sampler] = [], []
         for _ in range(2):
             s, m = step(s)
             logs[sampler].append(m)
-        states[sampler] = s
-    a, b = states["episodes"], states["segments"]
-    for x, y in zip(jax.tree.leaves((a.policy, a.value, a.disc, a.nu, a.norm, a.disc_norm)),
-                    jax.tree.leaves((b.policy, b.value, b.disc, b.nu, b.norm, b.disc_norm)),
-                    strict=True):
-        # equal up to float sums: the two samplers' programs fuse differently, and CG and the
-        # line search of two TRPO steps carry the rounding into the parameters
-        np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-5)
-    for ma, mb in zip(logs["episodes"], logs["segments"], strict=True):
-        for k in ma:
-            np.testing.assert_allclose(ma[k], mb[k], rtol=1e-3, atol=1e-4, err_msg=k)
+            states[sampler].append(s)
+    # Equal up to float sums: the two samplers' programs fuse differently, and CG and the line
+    # search carry the rounding into the parameters, more with each TRPO step.
+    for i, (tol, mtol) in enumerate(((1e-5, 1e-3), (5e-4, 1e-2))):
+        a, b = states["episodes"][i], states["segments"][i]
+        for x, y in zip(jax.tree.leaves((a.policy, a.value, a.disc, a.nu, a.norm, a.disc_norm)),
+                        jax.tree.leaves((b.policy, b.value, b.disc, b.nu, b.norm, b.disc_norm)),
+                        strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-3, atol=tol)
+        for k in logs["episodes"][i]:
+            np.testing.assert_allclose(logs["episodes"][i][k], logs["segments"][i][k], rtol=mtol,
+                                       atol=1e-4, err_msg=k)
     assert float(logs["segments"][-1]["train/cvar_weight_mean"]) > 0, "the CVaR term acted"
 
 
@@ -185,15 +186,22 @@ def test_lambda_zero_is_gail_step_for_step(reacher, reacher_demos, sampler):
     rail = jax.jit(learner.make_train_step(cfg, reacher, d))
     gail = jax.jit(learner.make_train_step(cfg, reacher, d, with_cvar=False))
     a, b, c = s0, s0, s0.replace(hp=s0.hp.replace(lambda_cvar=jnp.float32(5.0)))
+    flat = lambda t: np.concatenate([np.ravel(x) for x in jax.tree.leaves(t)])  # noqa: E731
+    # everything but ν, which the paper's step moves at λ = 0 too (it then acts on nothing)
+    learned = lambda s: flat(s.replace(nu=jnp.float32(0.0)))  # noqa: E731
     for _ in range(3):
         a, _ = rail(a)
         b, _ = gail(b)
         c, _ = rail(c)
-        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-            np.testing.assert_array_equal(x, y)
-    # the CVaR terms act when λ > 0, so the comparison above can fail
-    flat = lambda t: np.concatenate([np.ravel(x) for x in jax.tree.leaves(t)])  # noqa: E731
-    assert not np.allclose(flat(c.policy), flat(a.policy))
+        if sampler == "episodes":
+            np.testing.assert_array_equal(learned(a), learned(b))
+        else:
+            # The CVaR sums over episode ids change how XLA fuses the discriminator's pass, so
+            # its gradient rounds differently (1e-8 at the first step), and Adam's division by
+            # the root of tiny second moments grows that: equal to float error.
+            np.testing.assert_allclose(learned(a), learned(b), rtol=1e-3, atol=1e-4)
+    # the CVaR terms act when λ > 0, by far more than that, so the comparison above can fail
+    assert np.abs(flat(c.policy) - flat(a.policy)).max() > 1e-3
 
 
 def test_no_trajectory_ended_leaves_nu_and_reports_no_episode_statistics(reacher, reacher_demos):
@@ -228,3 +236,18 @@ def test_segment_train_step_compiles_once(reacher, reacher_demos):
     for _ in range(3):
         state, m = step(state)
     assert int(state.iteration) == 3 and float(m["train/episodes"]) == 4
+
+
+def test_a_run_directory_from_before_the_samplers_reads_as_it_ran():
+    """config.json of an earlier run lacks the keys added since; they mean what runs did then
+    (whole episodes, one an env, every demonstration pair, online statistics)."""
+    from rail_jax.config import from_dict, to_dict
+
+    old = to_dict(Config(env="reacher").resolved())
+    for key in ("sampler", "segment_steps", "expert_subsample", "obs_norm", "disc_input_norm",
+                "min_total_sa"):
+        old.pop(key)
+    cfg = from_dict(old)
+    assert (cfg.sampler, cfg.min_total_sa, cfg.expert_subsample, cfg.obs_norm,
+            cfg.disc_input_norm) == ("episodes", 0, 1, "online", False)
+    assert from_dict(to_dict(Config(env="reacher"))).sampler == "segments"
