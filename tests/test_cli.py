@@ -61,7 +61,8 @@ def test_process_exit_code_and_no_traceback(tmp_path):
 
 def test_end_to_end_and_resume(tmp_path):
     out = tmp_path / "run"
-    common = ["env=reacher", "num_envs=4", "segment_steps=30", "value_steps=1", f"out={out}", "checkpoint_every=1"]
+    common = ["env=reacher", "num_envs=4", "segment_steps=30", "value_steps=1", f"out={out}",
+              "checkpoint_every=1"]
     assert train.main(common + ["iterations=2"]) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["lambda_cvar"] == 0.25 and cfg["iterations"] == 2  # Table 1 preset, resolved

@@ -22,8 +22,8 @@ spec.loader.exec_module(reproduce)
 
 def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch):
     work, out = tmp_path / "work", tmp_path / "out"
-    argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "segment_steps=10", "iterations=2",
-            f"work={work}", f"out={out}"]
+    argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "segment_steps=10",
+            "iterations=2", f"work={work}", f"out={out}"]
     assert reproduce.main(argv + ["max_seconds=0"]) == 0
     assert not (out / "table.json").exists()
     for member in ("member-00", "member-01"):  # GAIL and RAIL, seed 0
