@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from rail_jax import envs, learner, policies, ppo, provenance, sweep
-from rail_jax.config import Config, ConfigError, parse_tool_args
+from rail_jax.config import Config, ConfigError, parse_tool_args, tool_int
 from rail_jax.train import load_demos
 
 
@@ -197,9 +197,9 @@ def main(argv: list[str]) -> int:
                                        sweep_members="16", max_sweep_envs="16384", ppo="true",
                                        phases="true", out=None), required="env")
         envs.task(a["env"])
-        sizes = [int(x) for x in a["num_envs"].split(",")]
-        iterations, members, cap = (int(a[k]) for k in ("iterations", "sweep_members",
-                                                         "max_sweep_envs"))
+        sizes = [tool_int({"num_envs": x}, "num_envs") for x in a["num_envs"].split(",")]
+        iterations, members, cap = (tool_int(a, k) for k in ("iterations", "sweep_members",
+                                                              "max_sweep_envs"))
         if min(sizes) < 1 or iterations < 1 or members < 0:
             raise ValueError("num_envs and iterations must be at least 1, sweep_members at least 0")
         flags = {k: _flag(k, a[k]) for k in ("ppo", "phases")}

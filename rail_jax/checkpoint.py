@@ -62,3 +62,23 @@ def restore(run_dir: str | Path, like, step: int | None = None):
             x.shape, x.dtype, sharding=getattr(x, "sharding", None) or here), like)
         restored = mngr.restore(step, args=ocp.args.StandardRestore(_without_empty(abstract)))
         return _with_empty(restored, like)
+
+
+def restore_newest(run_dir: str | Path, like, warn=None):
+    """(state, iteration) of the newest checkpoint of a run that restores, shaped like `like`;
+    (None, None) if the run holds none. A damaged one (a partial copy, a full disk) costs that
+    checkpoint, not the run: `warn(message)` is told which was skipped, and why. Raises
+    ValueError naming the run if checkpoints exist and none restores."""
+    held = steps(run_dir)
+    errors = []
+    for step in reversed(held):
+        try:
+            return restore(run_dir, like, step), step
+        except Exception as e:  # noqa: BLE001  orbax raises many kinds for a damaged file
+            errors.append(f"{step} ({type(e).__name__}: {str(e).splitlines()[0][:120]})")
+            if warn is not None:
+                warn(f"warning: checkpoint {step} of {run_dir} does not restore "
+                     f"({type(e).__name__}); trying the one before it")
+    if held:
+        raise ValueError(f"{run_dir}: no checkpoint restores: {'; '.join(errors)}")
+    return None, None

@@ -43,6 +43,7 @@ class Config:
     # (openai/imitation's); False: the policy's observation statistics, raw actions
     out: str | None = None  # None: runs/<env>-<time>
     resume: str | None = None  # a run directory to continue from its last checkpoint
+    overwrite: bool = False  # out= a directory that holds a run: replace it whole (else refused)
     reward: str = "gail"  # "gail": imitate; "env": TRPO on the true reward (to train experts)
     gamma: float = 0.995
     gae_lambda: float = 0.97
@@ -192,6 +193,17 @@ def parse_tool_args(argv: list[str], defaults: dict, required: str | None = None
     if "mode" in args and args["mode"] not in modes:
         raise ConfigError(f"mode: must be one of {', '.join(modes)}")
     return args
+
+
+def tool_int(args: dict, key: str, low: int = 0) -> int:
+    """args[key] of a small CLI as an integer >= low; ConfigError naming the key otherwise."""
+    try:
+        value = int(args[key])
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key}: expected an integer, got {args[key]!r}") from None
+    if value < low:
+        raise ConfigError(f"{key}: must be >= {low}, got {value}")
+    return value
 
 
 def help_text(prog: str) -> str:

@@ -1,6 +1,7 @@
 """Expert demonstrations: strict .npz I/O in openai/imitation's layout, and sampling from an expert.
 
-    python -m rail_jax.demos env=reacher expert=RUN_DIR n=18 [seed=0] [mode=stochastic] [out=FILE]
+    python -m rail_jax.demos env=reacher expert=RUN_DIR n=18 out=FILE [seed=0] [mode=stochastic] \
+        [overwrite=true]
 
 Layout: obs_B_T_Do, a_B_T_Da, r_B_T, len_B (right-padded with zeros), plus `meta`, a JSON
 string (env, sizes, episode length, expert return mean and std, seed, mode, version).
@@ -27,7 +28,7 @@ import numpy as np
 
 import rail_jax
 from rail_jax import envs, learner, policies
-from rail_jax.config import ConfigError, parse_tool_args
+from rail_jax.config import ConfigError, parse_tool_args, tool_int
 
 KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
 SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
@@ -172,13 +173,19 @@ def load(path: str | Path, env_name: str | None = None):
 def main(argv: list[str]) -> int:
     try:
         args = parse_tool_args(argv, dict(env=None, expert=None, n=None, seed="0", mode="stochastic",
-                                          out=None), required="expert")
+                                          out=None, overwrite="false"), required="expert")
+        if args["out"] is None:
+            raise ConfigError("out: required: the file to write (the shipped demonstrations are "
+                              "not overwritten unless named, with overwrite=true)")
+        out = Path(args["out"])
+        if out.exists() and args["overwrite"] != "true":
+            raise ConfigError(f"out: {out} exists; overwrite=true replaces it")
+        n = tool_int(args, "n", 1) if args["n"] else None
+        seed = tool_int(args, "seed")
         agent = policies.load(args["expert"])
         if args["env"] not in (None, agent.env_name):
             raise ConfigError(f"env: the expert was trained on {agent.env_name}, not {args['env']}")
-        n = int(args["n"]) if args["n"] else envs.task(agent.env_name).expert_trajectories
-        seed = int(args["seed"])
-        out = Path(args["out"] or SHIPPED / agent.env_name / "demos.npz")
+        n = n or envs.task(agent.env_name).expert_trajectories
         returns = write(agent, n, seed, args["mode"], out, str(args["expert"]))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

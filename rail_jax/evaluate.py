@@ -143,13 +143,13 @@ def main(argv: list[str]) -> int:
             raise ConfigError("episodes: must be an integer >= 2")
         if not args["seed"].isdigit():
             raise ConfigError("seed: must be a non-negative integer")
-        run = policies.load(args["run"])
+        run = policies.load(args["run"], key="run")
         dirs = {"run": args["run"], "expert": args["expert"] or str(SHIPPED / run.env_name),
                 "gail": args["gail"]}
         loaded = {"run": run}
         for name in ("expert", "gail"):
             if dirs[name] is not None:
-                loaded[name] = policies.load(dirs[name])
+                loaded[name] = policies.load(dirs[name], key=name)
                 if loaded[name].env_name != run.env_name:
                     raise ConfigError(f"{name}: trained on {loaded[name].env_name}, "
                                       f"not {run.env_name}")

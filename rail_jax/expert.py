@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from rail_jax import envs, ppo, provenance
-from rail_jax.config import ConfigError, parse_tool_args
+from rail_jax.config import ConfigError, parse_tool_args, tool_int
 
 
 class _Stop(Exception):
@@ -103,11 +103,11 @@ def main(argv: list[str]) -> int:
                                        num_envs=None, num_evals="20", max_seconds=None),
                             required="env")
         envs.task(a["env"])
-        overrides = {k: int(a[k]) for k in ("num_timesteps", "num_envs") if a[k] is not None}
+        overrides = {k: tool_int(a, k, 1) for k in ("num_timesteps", "num_envs") if a[k] is not None}
         ppo.settings(a["env"], **overrides)
         max_seconds = float(a["max_seconds"]) if a["max_seconds"] else None
         out = a["out"] or f"runs/expert-{a['env']}"
-        meta = train(a["env"], out, int(a["seed"]), max_seconds, int(a["num_evals"]),
+        meta = train(a["env"], out, tool_int(a, "seed"), max_seconds, tool_int(a, "num_evals", 1),
                      "python -m rail_jax.expert " + " ".join(argv), **overrides)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

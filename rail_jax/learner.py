@@ -414,6 +414,9 @@ def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: boo
         state, adv, m_value = p.value(state, ep, rewards)
         state, m_policy = p.policy(state, ep, step_cost, adv)
         state, m_finish = p.finish(state, ep, step_cost)
-        return state, {**m_disc, **m_value, **m_policy, **m_finish}
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                    jax.tree.leaves((state.policy, state.value, state.disc))]))
+        return state, {**m_disc, **m_value, **m_policy, **m_finish,
+                       "train/params_finite": finite.astype(jnp.float32)}
 
     return train_step

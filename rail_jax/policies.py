@@ -8,6 +8,7 @@ evaluation roll both out the same way.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -40,7 +41,7 @@ def of_state(cfg: Config, env, state) -> Agent:
                  ("rail_jax", cfg.env, cfg.hidden, cfg.policy_std))
 
 
-def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
+def _brax_ppo(run_dir: Path, meta: dict, key: str = "expert") -> Agent:
     """brax's default PPO networks (what rail_jax.expert trains) with the last checkpoint's
     parameters. brax's own load_policy cannot read back the config it writes (brax 0.14.2)."""
     from brax.training.acme import running_statistics
@@ -49,7 +50,7 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
 
     last = sorted((run_dir / "checkpoints").glob("[0-9]" * 12))
     if not last:
-        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+        raise ConfigError(f"{key}: {run_dir} holds no checkpoint")
     env = envs.make(meta["env"])
     net = ppo_networks.make_ppo_networks(envs.observation_size(env), env.action_size,
                                          preprocess_observations_fn=running_statistics.normalize)
@@ -69,27 +70,32 @@ def _brax_ppo(run_dir: Path, meta: dict) -> Agent:
                  ("brax_ppo", meta["env"]))
 
 
-def load(run_dir: str | Path, step: int | None = None) -> Agent:
-    """The policy of a run or expert directory's last checkpoint, or of a run's checkpoint of
-    iteration `step`."""
+def load(run_dir: str | Path, step: int | None = None, key: str = "expert") -> Agent:
+    """The policy of a run or expert directory's last checkpoint that restores (a damaged newer
+    one is skipped with a warning), or of a run's checkpoint of iteration `step`. Errors are
+    ConfigErrors naming `key`, the setting that named the directory."""
     run_dir = Path(run_dir).absolute()  # orbax refuses relative checkpoint paths
     if (run_dir / "expert.json").is_file():
         if step is not None:
             raise ConfigError(f"{run_dir} is an expert; only its last checkpoint loads")
-        return _brax_ppo(run_dir, json.loads((run_dir / "expert.json").read_text()))
+        return _brax_ppo(run_dir, json.loads((run_dir / "expert.json").read_text()), key)
     try:
         cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
     except (OSError, ValueError, TypeError) as e:
-        raise ConfigError(f"expert: cannot read {run_dir / 'config.json'} ({e})") from None
+        raise ConfigError(f"{key}: cannot read {run_dir / 'config.json'} ({e})") from None
     env = envs.make(cfg.env)
+    # shapes only: restoring needs no freshly initialized parameters
+    like = jax.eval_shape(lambda: learner.init_state(cfg, env, jax.random.PRNGKey(0)))
     try:
-        # shapes only: restoring needs no freshly initialized parameters
-        like = jax.eval_shape(lambda: learner.init_state(cfg, env, jax.random.PRNGKey(0)))
-        state = checkpoint.restore(run_dir, like, step)
-    except FileNotFoundError as e:
-        raise ConfigError(str(e)) from None
+        if step is None:
+            state, _ = checkpoint.restore_newest(run_dir, like,
+                                                 warn=lambda w: print(w, file=sys.stderr))
+        else:
+            state = checkpoint.restore(run_dir, like, step)
+    except (FileNotFoundError, ValueError) as e:
+        raise ConfigError(f"{key}: {e}") from None
     if state is None:
-        raise ConfigError(f"expert: {run_dir} holds no checkpoint")
+        raise ConfigError(f"{key}: {run_dir} holds no checkpoint")
     return of_state(cfg, env, state)
 
 
