@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rail_jax import checkpoint, demos, envs, learner, policies, ppo, provenance, sweep
-from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
+from rail_jax.config import Config, ConfigError, parse_overrides, split_args, to_dict
 
 TOOL_KEYS = {"seeds": "3", "parts": "members,single,ppo", "max_seconds": "", "episodes": "1000",
              "out": "experiments/results/imitation"}
@@ -149,14 +149,7 @@ def plot(path: Path, result: dict) -> None:
 
 
 def main(argv: list[str]) -> int:
-    tool = dict(TOOL_KEYS)
-    rest = []
-    for a in argv:
-        k, sep, v = a.partition("=")
-        if sep and k in tool:
-            tool[k] = v
-        else:
-            rest.append(a)
+    tool, rest = split_args(argv, TOOL_KEYS)
     try:
         cfg = parse_overrides(rest).resolved()
         _, meta = demos.load(Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env))

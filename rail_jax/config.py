@@ -195,6 +195,19 @@ def parse_tool_args(argv: list[str], defaults: dict, required: str | None = None
     return args
 
 
+def split_args(argv: list[str], keys: dict) -> tuple[dict, list[str]]:
+    """A command's own `key=value` args (those named in `keys`, over its defaults there) apart
+    from the rest, which go on to parse_overrides."""
+    own, rest = dict(keys), []
+    for a in argv:
+        k, sep, v = a.partition("=")
+        if sep and k in own:
+            own[k] = v
+        else:
+            rest.append(a)
+    return own, rest
+
+
 def tool_int(args: dict, key: str, low: int = 0) -> int:
     """args[key] of a small CLI as an integer >= low; ConfigError naming the key otherwise."""
     try:

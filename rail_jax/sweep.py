@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rail_jax import checkpoint, envs, learner, provenance
-from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, to_dict
+from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, split_args, to_dict
 from rail_jax.train import load_demos, resume_log
 
 MEMBERS = "members"  # the vmapped axis of a sweep
@@ -215,14 +215,7 @@ def _resumed(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
 
 
 def parse(argv: list[str]) -> tuple[Config, list[Member]]:
-    sweep = {"lambda_cvar": None, "alpha": None, "seeds": "1"}
-    rest = []
-    for a in argv:
-        k, sep, v = a.partition("=")
-        if sep and k in sweep:
-            sweep[k] = v
-        else:
-            rest.append(a)
+    sweep, rest = split_args(argv, {"lambda_cvar": None, "alpha": None, "seeds": "1"})
     cfg = parse_overrides(rest)
     if cfg.resume is not None:
         return _resumed(cfg.resume, rest)
