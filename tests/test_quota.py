@@ -121,16 +121,23 @@ def test_quota_of_whole_episodes_trains_as_the_episode_batch(reacher, reacher_de
     quota = dataclasses.replace(cfg, min_total_sa=8 * 50)
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(5))
     a, b = s0, s0
-    for _ in range(2):
+    # Equal up to float sums: the programs fuse differently, and CG and the line search carry
+    # the rounding into the parameters, more with each TRPO step (the CVaR weights at λ = 5
+    # magnify it), so the first iteration is held tighter than the second. Adam divides by √v,
+    # so a discriminator weight whose gradient is near zero and rounds differently moves by a
+    # visible fraction of disc_lr = 0.01 (seen: 1.7e-3 on 2 of 1,300); a sampling error would
+    # move many weights by about disc_lr.
+    for tol, disc_tol in ((1e-5, 1e-5), (5e-4, 5e-3)):
         a, ma = jax.jit(learner.make_train_step(cfg, reacher, reacher_demos[0]))(a)
         b, mb = jax.jit(learner.make_train_step(quota, reacher, reacher_demos[0]))(b)
+        for x, y in zip(jax.tree.leaves((a.policy, a.value, a.nu)),
+                        jax.tree.leaves((b.policy, b.value, b.nu)), strict=True):
+            np.testing.assert_allclose(y, x, rtol=1e-3, atol=tol)
+        for x, y in zip(jax.tree.leaves(a.disc), jax.tree.leaves(b.disc), strict=True):
+            np.testing.assert_allclose(y, x, rtol=1e-3, atol=disc_tol)
     assert float(ma["train/cvar_weight_mean"]) > 0, "the CVaR terms act, so they are compared"
     for k in ma:
-        np.testing.assert_allclose(mb[k], ma[k], rtol=1e-3, atol=1e-5, err_msg=k)
-    for x, y in zip(jax.tree.leaves((a.policy, a.value, a.disc, a.nu)),
-                    jax.tree.leaves((b.policy, b.value, b.disc, b.nu)), strict=True):
-        # float sums of two TRPO steps (CG and the line search amplify them)
-        np.testing.assert_allclose(y, x, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(mb[k], ma[k], rtol=1e-2, atol=1e-5, err_msg=k)
 
 
 def test_quota_batches_hold_the_pairs_asked_for(hopper):

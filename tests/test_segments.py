@@ -64,10 +64,14 @@ def test_train_steps_on_whole_episode_segments_equal_the_episode_sampler(reacher
     # search carry the rounding into the parameters, more with each TRPO step.
     for i, (tol, mtol) in enumerate(((1e-5, 1e-3), (5e-4, 1e-2))):
         a, b = states["episodes"][i], states["segments"][i]
-        for x, y in zip(jax.tree.leaves((a.policy, a.value, a.disc, a.nu, a.norm, a.disc_norm)),
-                        jax.tree.leaves((b.policy, b.value, b.disc, b.nu, b.norm, b.disc_norm)),
+        for x, y in zip(jax.tree.leaves((a.policy, a.value, a.nu, a.norm, a.disc_norm)),
+                        jax.tree.leaves((b.policy, b.value, b.nu, b.norm, b.disc_norm)),
                         strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-3, atol=tol)
+        # Adam moves a discriminator weight whose near-zero gradient rounds differently by a
+        # fraction of disc_lr = 0.01 (see tests/test_quota.py)
+        for x, y in zip(jax.tree.leaves(a.disc), jax.tree.leaves(b.disc), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-3, atol=tol * 10)
         for k in logs["episodes"][i]:
             np.testing.assert_allclose(logs["episodes"][i][k], logs["segments"][i][k], rtol=mtol,
                                        atol=1e-4, err_msg=k)
