@@ -22,7 +22,8 @@ spec.loader.exec_module(reproduce)
 
 def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch):
     work, out = tmp_path / "work", tmp_path / "out"
-    argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "segment_steps=10",
+    # one whole episode an env an iteration: ν and the trajectory costs move at every one
+    argv = ["env=reacher", "seeds=1", "episodes=4", "many=8", "num_envs=4", "segment_steps=50",
             "iterations=2", f"work={work}", f"out={out}"]
     assert reproduce.main(argv + ["max_seconds=0"]) == 0
     assert not (out / "table.json").exists()
@@ -199,7 +200,7 @@ def test_train_reads_the_window_from_the_run(tmp_path, monkeypatch):
         checkpoint.save(mngr, 5, {"x": np.zeros(1)})
     asked = []
     monkeypatch.setattr(reproduce.sweep, "run", lambda *a, **kw: asked.append(kw["until"]))
-    argv = ["env=reacher", "num_envs=4", "segment_steps=10", "iterations=8", "checkpoint_every=2"]
+    argv = ["env=reacher", "num_envs=4", "segment_steps=50", "iterations=8", "checkpoint_every=2"]
     for last in (1, 2):
         reproduce.train(argv, "reacher", 1, work, 10.0, "test", None, last)
     assert asked == [None, 6]  # last=2: the window is [6, 8]
