@@ -40,4 +40,7 @@ def flat(demos):
 def statistics(x, valid):
     """brax running statistics of the `valid` rows of x [N, D], as if updated from zero."""
     state = running_statistics.init_state(jnp.zeros((x.shape[-1],), jnp.float32))
-    return running_statistics.update(state, x, weights=valid.astype(jnp.float32))
+    state = running_statistics.update(state, x, weights=valid.astype(jnp.float32))
+    # brax keeps std_eps a Python float, which a jitted step returns weakly typed: the next
+    # iteration's signature would differ from the first's, and the step compile twice
+    return state.replace(std_eps=jnp.asarray(state.std_eps, jnp.float32))

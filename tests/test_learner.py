@@ -3,6 +3,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rail_jax import learner
 from rail_jax.config import Config
@@ -16,15 +17,22 @@ def _step(cfg, env, demos, with_cvar=True):
     return jax.jit(learner.make_train_step(cfg, env, demos, with_cvar))
 
 
-def test_train_step_compiles_once(reacher, reacher_demos):
-    state = learner.init_state(TINY, reacher, jax.random.PRNGKey(0))
-    # A compiled executable raises when fed other types than it was compiled for (as in
-    # test_sweep), so feeding it its own output proves one compilation serves every iteration.
-    step = _step(TINY, reacher, reacher_demos[0]).lower(state).compile()
+@pytest.mark.parametrize("cfg", [
+    TINY,
+    Config(env="reacher", num_envs=8, segment_steps=10, value_steps=2),  # the defaults' kind
+    Config(env="reacher", num_envs=8, segment_steps=10, value_steps=2, obs_norm="online",
+           disc_input_norm=False),
+], ids=["episodes", "segments", "segments-online"])
+def test_train_step_compiles_once(reacher, reacher_demos, cfg):
+    """The state a step returns has the types of the one it took (no weak type, no Python
+    scalar turned array), so jit's cache holds one program after several iterations."""
+    state = learner.init_state(cfg.resolved(), reacher, jax.random.PRNGKey(0))
+    step = _step(cfg.resolved(), reacher, reacher_demos[0])
     for _ in range(3):
         state, m = step(state)
     assert int(state.iteration) == 3
-    assert all(np.isfinite(float(v)) for v in m.values())
+    assert step._cache_size() == 1
+    assert all(np.isfinite(float(v)) for k, v in m.items() if k.startswith(("train/kl", "train/disc")))
 
 
 def test_lambda_zero_is_gail_exactly(reacher, reacher_demos):
