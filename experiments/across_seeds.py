@@ -22,12 +22,13 @@ HalfCheetah) report the adjustment over the tasks tested so far.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 from rail_jax import evaluate, provenance
-from rail_jax.config import parse_tool_args
+from rail_jax.options import help_text, option, parse, wants_help
 
 KEYS = ("gr_var", "gr_cvar")
 # what may differ between tables that `join` treats as one experiment
@@ -125,10 +126,20 @@ def markdown(rows: dict, adjusted: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    results: str = option("experiments/results", "the folder of reproduce.py's results")
+    out: str = option("experiments/results/across-seeds", "the report's path, less .json/.md")
+    join: str = option("", "groups of results to pool, a+b,c+d")
+    holm: str = option("", "the rows to Holm-adjust together, comma-separated")
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python experiments/across_seeds.py", Args))
+        return 0
     try:
-        args = parse_tool_args(argv, dict(results="experiments/results",
-                                          out="experiments/results/across-seeds", join="", holm=""))
+        args = dataclasses.asdict(parse(Args, argv))
         tables = {f.parent.name: t for f in sorted(Path(args["results"]).glob("*/table.json"))
                   if len((t := json.loads(f.read_text())).get("seeds", [])) >= 2}
         if not tables:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from rail_jax import checkpoint, sweep
 from rail_jax.config import ConfigError
-from rail_jax.train import load_demos
+from rail_jax.demos import for_config as load_demos
 
 
 def lagging(work: Path) -> tuple[list[int], int]:

@@ -14,6 +14,7 @@ one file.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -22,8 +23,8 @@ import jax
 import numpy as np
 
 from rail_jax import envs, metrics, policies, provenance
-from rail_jax.config import parse_tool_args
 from rail_jax.demos import SHIPPED
+from rail_jax.options import at_least, help_text, option, parse, wants_help
 
 # What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)
 # with its published settings (rail_jax.ppo.PUBLISHED): the quality bar of an expert.
@@ -103,9 +104,24 @@ def entry(env_name: str, episodes: int, many: int, seed: int) -> dict:
             "evaluated": provenance.record("python experiments/experts_report.py")}
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    envs: str | None = option(None, "tasks, comma-separated; none: every shipped expert")
+    episodes: int = option(50, "episodes of each mode", check=at_least(2))
+    many: int = option(2048, "rollouts of the large sample", check=at_least(1))
+    seed: int = option(0, "seed of the rollouts", check=at_least(0))
+    out: str = option("experiments/results/experts.json", "the report")
+
+
 def main(argv: list[str]) -> int:
-    a = parse_tool_args(argv, dict(envs=None, episodes="50", many="2048", seed="0",
-                                   out="experiments/results/experts.json"))
+    if wants_help(argv):
+        print(help_text("python experiments/experts_report.py", Args))
+        return 0
+    try:
+        a = dataclasses.asdict(parse(Args, argv))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     names = a["envs"].split(",") if a["envs"] else [
         n for n in envs.TASKS if (SHIPPED / n).is_dir()]
     out = Path(a["out"])

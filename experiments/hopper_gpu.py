@@ -51,8 +51,10 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
     class Done(Exception):
         pass
 
+    show = train.Progress(cfg.iterations)
+
     def stop_after(it, m):
-        train.print_progress(it, cfg.iterations, m)
+        show(it, m)
         if time.time() - t0 > expert_seconds and it % cfg.checkpoint_every == 0:
             raise Done
 

@@ -24,11 +24,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import checkpoint, demos, envs, learner, policies, ppo, provenance, sweep
-from rail_jax.config import Config, ConfigError, parse_overrides, split_args, to_dict
+from rail_jax import checkpoint, demos, envs, learner, options, policies, ppo, provenance, sweep
+from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
+from rail_jax.members import Member
+from rail_jax.options import at_least, option
 
-TOOL_KEYS = {"seeds": "3", "parts": "members,single,ppo", "max_seconds": "", "episodes": "1000",
-             "out": "experiments/results/imitation"}
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    seeds: int = option(3, "seeds of GAIL and of RAIL", check=at_least(1))
+    parts: tuple[str, ...] = option(("members", "single", "ppo"), "what to run",
+                                    choices=("members", "single", "ppo"))
+    max_seconds: float | None = option(None, "stop the sweep (and PPO) after this many seconds")
+    episodes: int = option(1000, "evaluation episodes of each member", check=at_least(2))
+    out: str = option("experiments/results/imitation", "the results folder")
 
 
 def goal(task: str, expert: float) -> float:
@@ -74,8 +83,8 @@ def strip(cfg: Config, src: Path, dst: Path) -> None:
 
 def members_part(cfg: Config, seeds: int, max_seconds, episodes: int, expert_return: float,
                  work: Path, out: Path) -> list[dict]:
-    ms = ([sweep.Member(0.0, cfg.alpha, s) for s in range(seeds)]
-          + [sweep.Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
+    ms = ([Member(0.0, cfg.alpha, s) for s in range(seeds)]
+          + [Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
     scfg = dataclasses.replace(cfg, out=str(work / "sweep"))
     sweep.run(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
     dirs = [work / "sweep" / f"member-{i:02d}" for i in range(len(ms))]
@@ -149,8 +158,12 @@ def plot(path: Path, result: dict) -> None:
 
 
 def main(argv: list[str]) -> int:
-    tool, rest = split_args(argv, TOOL_KEYS)
+    if options.wants_help(argv):
+        print(options.help_text("python experiments/imitation.py", Args, Config))
+        return 0
+    own, rest = options.split(argv, Args)
     try:
+        tool = dataclasses.asdict(options.parse(Args, own))
         cfg = parse_overrides(rest).resolved()
         _, meta = demos.load(Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env))
     except (ConfigError, demos.DemoError) as e:
@@ -158,8 +171,7 @@ def main(argv: list[str]) -> int:
         return 2
     passed = [a for a in rest if not a.startswith("env=")]
     expert_return = float(meta["expert_return_mean"])
-    parts = tool["parts"].split(",")
-    max_seconds = float(tool["max_seconds"]) if tool["max_seconds"] else None
+    parts, max_seconds = tool["parts"], tool["max_seconds"]
     out = Path(tool["out"])
     out.mkdir(parents=True, exist_ok=True)
     started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
@@ -170,10 +182,10 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if "members" in parts:
-            result["members"] = members_part(cfg, int(tool["seeds"]), max_seconds,
-                                             int(tool["episodes"]), expert_return, work, out)
+            result["members"] = members_part(cfg, tool["seeds"], max_seconds,
+                                             tool["episodes"], expert_return, work, out)
         if "single" in parts:
-            result["single_run"] = single_part(cfg, passed, int(tool["episodes"]), work)
+            result["single_run"] = single_part(cfg, passed, tool["episodes"], work)
         if "ppo" in parts:
             gail = [m["mean_return"] for m in result.get("members", []) if m["algorithm"] == "gail"]
             target = float(np.mean(gail)) if gail else goal(cfg.env, expert_return)

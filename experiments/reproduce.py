@@ -45,12 +45,25 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import checkpoint, envs, evaluate, policies, provenance, sweep
-from rail_jax.config import ConfigError, parse_overrides
+from rail_jax import checkpoint, envs, evaluate, options, policies, provenance, sweep
+from rail_jax.config import Config, ConfigError, parse_overrides
 from rail_jax.demos import SHIPPED
-from rail_jax.train import load_demos
+from rail_jax.demos import for_config as load_demos
+from rail_jax.options import at_least, option
 
-OURS = ("seeds", "episodes", "many", "work", "out", "max_seconds", "until", "last", "evaluate")
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    seeds: int = option(3, "seeds of GAIL and of RAIL", check=at_least(1))
+    episodes: int = option(50, "evaluation episodes of each member", check=at_least(2))
+    many: int = option(10_000, "episodes of the large evaluation", check=at_least(2))
+    work: str | None = option(None, "the sweep's work directory; none: runs/reproduce-ENV")
+    out: str | None = option(None, "the results folder; none: experiments/results/ENV")
+    max_seconds: float | None = option(None, "stop training after this many seconds (the same "
+                                       "command goes on)")
+    until: int | None = option(None, "stop training at this iteration", check=at_least(1))
+    last: int = option(1, "evaluate the last this many checkpoints, pooled", check=at_least(1))
+    evaluate: bool = option(True, "evaluate once trained")
 
 
 def window(iterations: int, every: int, last: int) -> list[int]:
@@ -343,29 +356,26 @@ def training_curves(path: Path, work: Path, ms) -> None:
 
 
 def main(argv: list[str]) -> int:
-    ours = {k: v for k, _, v in (a.partition("=") for a in argv) if k in OURS}
-    rest = [a for a in argv if a.partition("=")[0] not in OURS]
+    if options.wants_help(argv):
+        print(options.help_text("python experiments/reproduce.py", Args, Config))
+        return 0
+    own, rest = options.split(argv, Args)
+    a = options.parse(Args, own)
     env = parse_overrides(rest).env
-    seeds, n, many, n_last = (int(ours.get(k, d)) for k, d in (("seeds", 3), ("episodes", 50),
-                                                              ("many", 10_000), ("last", 1)))
+    seeds, n, many, n_last, until, max_seconds = a.seeds, a.episodes, a.many, a.last, a.until, a.max_seconds
     if min(n, many) < n_last:  # before training, which an evaluation refused afterwards wastes
         raise ConfigError(f"last={n_last} needs at least as many episodes, got episodes={n} many={many}")
-    evaluate_after = ours.get("evaluate", "true").lower()
-    if evaluate_after not in ("true", "false"):
-        raise ConfigError(f"evaluate: expected true or false, got {ours['evaluate']!r}")
-    work = Path(ours.get("work", f"runs/reproduce-{env}"))
-    out = Path(ours.get("out", f"experiments/results/{env}"))
+    work = Path(a.work or f"runs/reproduce-{env}")
+    out = Path(a.out or f"experiments/results/{env}")
     out.mkdir(parents=True, exist_ok=True)
-    max_seconds = float(ours["max_seconds"]) if "max_seconds" in ours else None
     command = "python experiments/reproduce.py " + " ".join(argv)
-    until = int(ours["until"]) if "until" in ours else None
     cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until, n_last)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "
               f"the same command again goes on from {work}")
         return 0
-    if evaluate_after == "false":
+    if not a.evaluate:
         print(f"trained to iteration {cfg.iterations}; evaluate=false: the same command without it "
               f"evaluates {work}")
         return 0

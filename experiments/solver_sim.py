@@ -11,6 +11,7 @@ setting with the same action; the error of each setting's next velocities agains
 near-converged ones, relative to their mean magnitude, is the one-step error that setting adds.
 """
 
+import dataclasses
 import json
 import sys
 
@@ -20,6 +21,8 @@ from brax import envs as brax_envs
 
 from rail_jax import envs
 from rail_jax.bench import sim_steps_per_s
+from rail_jax.envs import TASKS
+from rail_jax.options import at_least, help_text, option, parse, wants_help
 
 CONVERGED = "100:100"
 
@@ -52,13 +55,25 @@ def one_step_errors(name: str, num_envs: int, steps: int, settings: list[str]) -
     return {s: float(jnp.mean(jnp.abs(qvel[s] - qvel[CONVERGED]))) / scale for s in settings}
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    env: str = option("hopper", "the task", choices=tuple(TASKS))
+    num_envs: int = option(2048, "parallel envs", check=at_least(1))
+    steps: int = option(200, "steps timed", check=at_least(1))
+    candidates: str = option("1:4", "solver settings ITERATIONS:LS_ITERATIONS, comma-separated")
+    fidelity: bool = option(False, "also the one-step qvel error of each against a converged solve")
+
+
 if __name__ == "__main__":
-    kw = dict(a.split("=", 1) for a in sys.argv[1:])
-    name, b, t = kw.get("env", "hopper"), int(kw.get("num_envs", 2048)), int(kw.get("steps", 200))
-    settings = ["model"] + kw.get("candidates", "1:4").split(",")
+    if wants_help(sys.argv[1:]):
+        print(help_text("python experiments/solver_sim.py", Args))
+        sys.exit(0)
+    a = parse(Args, sys.argv[1:])
+    name, b, t = a.env, a.num_envs, a.steps
+    settings = ["model"] + a.candidates.split(",")
     for s in settings:
         sps = sim_steps_per_s(make(name, s), b, t)
         print(f"{name} {s}: {sps:,.0f} steps/s, {b / sps * 1e3:.2f} ms/step", flush=True)
-    if kw.get("fidelity", "false") == "true":
+    if a.fidelity:
         print(json.dumps({"env": name, "one_step_relative_qvel_error":
                           one_step_errors(name, b, t, settings)}))

@@ -15,6 +15,7 @@ a two-sided sign test. Writes out.json and out.md.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -23,7 +24,7 @@ import numpy as np
 from scipy import stats
 
 from rail_jax import evaluate, provenance
-from rail_jax.config import parse_tool_args
+from rail_jax.options import at_least, help_text, option, parse, wants_help
 
 KEYS = {"cvar": "train/true_cost_cvar", "return": "train/return_mean"}
 
@@ -88,14 +89,20 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    work: str | None = option(None, "a sweep's work directory", required=True)
+    out: str | None = option(None, "the report's path, less .json/.md", required=True)
+    window: int = option(50, "iterations of each window", check=at_least(1))
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python experiments/training_tails.py", Args))
+        return 0
     try:
-        args = parse_tool_args(argv, dict(work=None, window="50", out=None), required="work")
-        if args["out"] is None:
-            raise ValueError("out: required")
-        window = int(args["window"])
-        if window < 1:
-            raise ValueError("window must be at least 1")
+        args = dataclasses.asdict(parse(Args, argv))
+        window = args["window"]
         runs = load(Path(args["work"]))
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -13,6 +13,7 @@ early, whatever their per-step cost.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -21,7 +22,8 @@ import jax
 import numpy as np
 
 from rail_jax import checkpoint, cvar, envs, gail, learner, metrics, provenance
-from rail_jax.config import ConfigError, from_dict, parse_tool_args
+from rail_jax.config import ConfigError, from_dict
+from rail_jax.options import at_least, help_text, option, parse, wants_help
 from rail_jax.rollout import rollout
 
 
@@ -103,11 +105,22 @@ def summarize(t: dict) -> dict:
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    run: str | None = option(None, "a RAIL run directory", required=True)
+    episodes: int = option(256, "episodes to sample", check=at_least(2))
+    seed: int = option(0, "seed of the rollouts", check=at_least(0))
+    out: str | None = option(None, "the report (.json); none: printed only")
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python experiments/weighted_episodes.py", Args))
+        return 0
     try:
-        a = parse_tool_args(argv, dict(run=None, episodes="256", seed="0", out=None), "run")
+        a = dataclasses.asdict(parse(Args, argv))
         run_dir = Path(a["run"]).absolute()
-        t = episode_table(run_dir, int(a["episodes"]), jax.random.PRNGKey(int(a["seed"])))
+        t = episode_table(run_dir, a["episodes"], jax.random.PRNGKey(a["seed"]))
     except (ConfigError, OSError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -26,3 +26,20 @@ def xla_flags(flags: str, jaxlib_version: str) -> str:
 
 # before jax starts its backends, which read XLA_FLAGS once
 os.environ["XLA_FLAGS"] = xla_flags(os.environ.get("XLA_FLAGS", ""), metadata.version("jaxlib"))
+
+
+def _import_mjx_quietly() -> None:
+    """MJX prints "Failed to import warp" twice on stdout wherever its optional Warp backend
+    (NVIDIA's, which no task here uses) is not installed; imported once here with stdout
+    muted, the message no longer starts every command's output."""
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            import mujoco.mjx.warp  # noqa: F401
+        except ImportError:  # a build of mujoco without MJX: the env modules will say so
+            pass
+
+
+_import_mjx_quietly()

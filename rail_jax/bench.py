@@ -24,6 +24,7 @@ short keeps what it measured and one file can gather several commands.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -32,9 +33,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import envs, learner, policies, ppo, provenance, sweep
-from rail_jax.config import Config, ConfigError, parse_tool_args, tool_int
-from rail_jax.train import load_demos
+from rail_jax import demos, envs, learner, members, policies, ppo, provenance
+from rail_jax.config import Config, ConfigError
+from rail_jax.options import at_least, help_text, option, parse, wants_help
+from rail_jax.rundir import Signals, exit_code, write_atomic
 
 
 def _timed(fn, *args):
@@ -153,7 +155,7 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
                  rollout_stop_early=False, time_slices=1).resolved()
     env, length = envs.make(env_name), envs.task(env_name).episode_length
     try:
-        expert = load_demos(cfg)
+        expert = demos.for_config(cfg)
     except ConfigError:
         expert = stand_in_demos(cfg, env)
     rec: dict = {"num_envs": num_envs, "episode_length": length, "lambda_cvar": cfg.lambda_cvar}
@@ -180,9 +182,9 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
     if sweep_members:
         k = max(1, min(sweep_members, max_sweep_envs // num_envs))
         rec["sweep_members"] = k
-        ms = sweep.members([cfg.lambda_cvar], [cfg.alpha], list(range(k)))
+        ms = members.grid([cfg.lambda_cvar], [cfg.alpha], list(range(k)))
         attempt("sweep_steps_per_s", lambda: _steps_per_s(
-            sweep.make_step(cfg, env, expert), sweep.init_states(cfg, env, ms), iterations,
+            members.make_step(cfg, env, expert), members.init_states(cfg, env, ms), iterations,
             k * per_iteration)[0])
     if with_ppo:
         attempt("ppo_steps_per_s", lambda: ppo_steps_per_s(env_name, num_envs))
@@ -191,37 +193,44 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
     return _with_ratios(rec)
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    env: str | None = option(None, "the task", choices=tuple(envs.TASKS), required=True)
+    num_envs: tuple[int, ...] = option((256, 1024, 4096), "batch sizes to measure",
+                                       check=at_least(1))
+    iterations: int = option(3, "timed iterations of each measurement (after a warm-up)",
+                             check=at_least(1))
+    sweep_members: int = option(16, "members of the sweep measured (0: none)", check=at_least(0))
+    max_sweep_envs: int = option(16384, "cap on members × num_envs", check=at_least(1))
+    ppo: bool = option(True, "also measure brax's PPO trainer")
+    phases: bool = option(True, "also time the phases of a train step")
+    out: str | None = option(None, "the results file; none: experiments/results/bench-ENV.json")
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python -m rail_jax.bench", Args))
+        return 0
     try:
-        a = parse_tool_args(argv, dict(env=None, num_envs="256,1024,4096", iterations="3",
-                                       sweep_members="16", max_sweep_envs="16384", ppo="true",
-                                       phases="true", out=None), required="env")
-        envs.task(a["env"])
-        sizes = [tool_int({"num_envs": x}, "num_envs") for x in a["num_envs"].split(",")]
-        iterations, members, cap = (tool_int(a, k) for k in ("iterations", "sweep_members",
-                                                              "max_sweep_envs"))
-        if min(sizes) < 1 or iterations < 1 or members < 0:
-            raise ValueError("num_envs and iterations must be at least 1, sweep_members at least 0")
-        flags = {k: _flag(k, a[k]) for k in ("ppo", "phases")}
+        a = parse(Args, argv)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = Path(a["out"] or f"experiments/results/bench-{a['env']}.json")
+    out = Path(a.out or f"experiments/results/bench-{a.env}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = provenance.record("python -m rail_jax.bench " + " ".join(argv))
-    for b in sizes:
-        print(f"num_envs={b}", flush=True)
-        measure(a["env"], b, iterations, members, cap, flags["ppo"], flags["phases"],
-                report=lambda rec: _add_run(out, a["env"], {**rec, **meta}))
+    try:
+        with Signals(graceful=False):
+            for b in a.num_envs:
+                print(f"num_envs={b}", flush=True)
+                measure(a.env, b, a.iterations, a.sweep_members, a.max_sweep_envs, a.ppo, a.phases,
+                        report=lambda rec: _add_run(out, a.env, {**rec, **meta}))
+    except KeyboardInterrupt as e:
+        print(f"interrupted: {out} keeps the records measured so far", file=sys.stderr)
+        return exit_code(e)
     print(out.read_text())
     print(f"wrote {out}")
     return 0
-
-
-def _flag(key: str, value: str) -> bool:
-    if value not in ("true", "false"):
-        raise ValueError(f"{key}: must be true or false")
-    return value == "true"
 
 
 def _add_run(path: Path, env_name: str, rec: dict) -> None:
@@ -233,7 +242,7 @@ def _add_run(path: Path, env_name: str, rec: dict) -> None:
     runs = [r for r in result["runs"]
             if (r["num_envs"], r.get("card")) != (rec["num_envs"], rec["card"])]
     result["runs"] = sorted(runs + [rec], key=lambda r: (r.get("card", ""), r["num_envs"]))
-    path.write_text(json.dumps(result, indent=2))
+    write_atomic(path, json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ checkpoint, so a new expert or recipe never reads a stale file.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -28,7 +29,8 @@ import numpy as np
 
 import rail_jax
 from rail_jax import envs, learner, policies
-from rail_jax.config import ConfigError, parse_tool_args, tool_int
+from rail_jax.options import ConfigError, at_least, help_text, option, parse, wants_help
+from rail_jax.rundir import Signals, exit_code
 
 KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
 SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
@@ -36,6 +38,25 @@ SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
 
 class DemoError(ValueError):
     """A demonstration file that cannot be used; str() names the file and the problem."""
+
+
+def for_config(cfg):
+    """The first cfg.expert_trajectories demonstrations of cfg.expert (or the shipped ones);
+    ConfigError naming the key on a file that cannot be used."""
+    try:
+        path = Path(cfg.expert) if cfg.expert else shipped_path(cfg.env)
+        if cfg.expert is None and not path.is_file():
+            raise ConfigError(
+                f"expert: no demonstrations shipped for {cfg.env}; pass expert=PATH (make one "
+                f"with python -m rail_jax.expert env={cfg.env}, then python -m rail_jax.demos "
+                f"env={cfg.env} expert=runs/expert-{cfg.env} out=PATH)")
+        d, _ = load(path, cfg.env)
+    except DemoError as e:
+        raise ConfigError(f"expert: {e}") from None
+    if d.obs.shape[0] < cfg.expert_trajectories:
+        raise ConfigError(f"expert_trajectories: {path} holds only {d.obs.shape[0]} "
+                          f"trajectories, {cfg.expert_trajectories} asked for")
+    return jax.tree.map(lambda x: x[: cfg.expert_trajectories], d)
 
 
 def cache_dir() -> Path:
@@ -76,9 +97,7 @@ def regenerate(expert_dir: str | Path) -> Path:
     path = cache_dir() / "demos" / f"{agent.env_name}-{_fingerprint(expert_dir, recipe)}.npz"
     if not path.is_file():
         print(f"sampling {n} demonstrations from {expert_dir} into {path} (once)", flush=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        write(agent, n, seed, mode, tmp, str(expert_dir))
-        tmp.replace(path)  # whole or absent, also when two processes race
+        write(agent, n, seed, mode, path, str(expert_dir))  # whole or absent, also in a race
     return path
 
 
@@ -99,12 +118,19 @@ def write(agent, n: int, seed: int, mode: str, out: str | Path, expert: str) -> 
 
 
 def save(path: str | Path, obs, act, rew, length, meta: dict) -> None:
+    """Whole or not at all: written beside `path`, then renamed over it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as f:  # a file object keeps numpy from appending ".npz"
-        np.savez_compressed(f, obs_B_T_Do=np.asarray(obs, np.float32),
-                            a_B_T_Da=np.asarray(act, np.float32), r_B_T=np.asarray(rew, np.float32),
-                            len_B=np.asarray(length, np.int32), meta=np.array(json.dumps(meta)))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:  # a file object keeps numpy from appending ".npz"
+            np.savez_compressed(f, obs_B_T_Do=np.asarray(obs, np.float32),
+                                a_B_T_Da=np.asarray(act, np.float32),
+                                r_B_T=np.asarray(rew, np.float32),
+                                len_B=np.asarray(length, np.int32), meta=np.array(json.dumps(meta)))
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def digest(path: str | Path) -> str:
@@ -170,26 +196,42 @@ def load(path: str | Path, env_name: str | None = None):
     return demos, meta
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    expert: str | None = option(None, "the expert's run directory", required=True)
+    out: str | None = option(None, "the .npz file to write (shipped demonstrations are not "
+                             "overwritten unless named, with overwrite=true)", required=True)
+    n: int | None = option(None, "trajectories to sample; none: the task's Table 1 count",
+                           check=at_least(1))
+    env: str | None = option(None, "the expert's task, checked against its run",
+                             choices=tuple(envs.TASKS))
+    seed: int = option(0, "seed of the sampling keys", check=at_least(0))
+    mode: str = option("stochastic", "stochastic: sample actions; mean: the mean action",
+                       choices=("stochastic", "mean"))
+    overwrite: bool = option(False, "replace an existing out= file")
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python -m rail_jax.demos", Args))
+        return 0
     try:
-        args = parse_tool_args(argv, dict(env=None, expert=None, n=None, seed="0", mode="stochastic",
-                                          out=None, overwrite="false"), required="expert")
-        if args["out"] is None:
-            raise ConfigError("out: required: the file to write (the shipped demonstrations are "
-                              "not overwritten unless named, with overwrite=true)")
-        out = Path(args["out"])
-        if out.exists() and args["overwrite"] != "true":
-            raise ConfigError(f"out: {out} exists; overwrite=true replaces it")
-        n = tool_int(args, "n", 1) if args["n"] else None
-        seed = tool_int(args, "seed")
-        agent = policies.load(args["expert"])
-        if args["env"] not in (None, agent.env_name):
-            raise ConfigError(f"env: the expert was trained on {agent.env_name}, not {args['env']}")
-        n = n or envs.task(agent.env_name).expert_trajectories
-        returns = write(agent, n, seed, args["mode"], out, str(args["expert"]))
+        with Signals(graceful=False):
+            a = parse(Args, argv)
+            out = Path(a.out)
+            if out.exists() and not a.overwrite:
+                raise ConfigError(f"out: {out} exists; overwrite=true replaces it")
+            agent = policies.load(a.expert)
+            if a.env not in (None, agent.env_name):
+                raise ConfigError(f"env: the expert was trained on {agent.env_name}, not {a.env}")
+            n = a.n or envs.task(agent.env_name).expert_trajectories
+            returns = write(agent, n, a.seed, a.mode, out, str(a.expert))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        print(f"interrupted: {a.out} not written", file=sys.stderr)
+        return exit_code(e)
     print(f"wrote {n} trajectories to {out}: return {returns.mean():.2f} ± {returns.std():.2f}")
     return 0
 

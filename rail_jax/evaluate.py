@@ -13,6 +13,7 @@ All agents roll out on the same random numbers; the run and GAIL are resampled a
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -23,8 +24,9 @@ import numpy as np
 import scipy.stats
 
 from rail_jax import metrics, policies
-from rail_jax.config import ConfigError, parse_tool_args
 from rail_jax.demos import SHIPPED
+from rail_jax.options import ConfigError, at_least, help_text, option, parse, wants_help
+from rail_jax.rundir import Signals, exit_code, write_atomic
 
 
 def replicates(returns: np.ndarray, alpha: float, idx: np.ndarray) -> dict:
@@ -135,36 +137,50 @@ def table(rep: dict) -> str:
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    run: str | None = option(None, "the run directory to evaluate", required=True)
+    episodes: int = option(50, "episodes of each agent", check=at_least(2))
+    mode: str = option("stochastic", "stochastic: sample actions; mean: the mean action",
+                       choices=("stochastic", "mean"))
+    expert: str | None = option(None, "the expert's run directory; none: the task's shipped one")
+    gail: str | None = option(None, "a GAIL run to compare with (GR-VaR, GR-CVaR)")
+    seed: int = option(0, "seed of the rollouts' keys (shared by all agents)", check=at_least(0))
+    out: str | None = option(None, "the report (.json); none: RUN/evaluation-MODE-EPISODES.json")
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python -m rail_jax.evaluate", Args))
+        return 0
     try:
-        args = parse_tool_args(argv, dict(run=None, episodes="50", mode="stochastic", expert=None,
-                                          gail=None, seed="0", out=None), required="run")
-        if not args["episodes"].isdigit() or int(args["episodes"]) < 2:
-            raise ConfigError("episodes: must be an integer >= 2")
-        if not args["seed"].isdigit():
-            raise ConfigError("seed: must be a non-negative integer")
-        run = policies.load(args["run"], key="run")
-        dirs = {"run": args["run"], "expert": args["expert"] or str(SHIPPED / run.env_name),
-                "gail": args["gail"]}
-        loaded = {"run": run}
-        for name in ("expert", "gail"):
-            if dirs[name] is not None:
-                loaded[name] = policies.load(dirs[name], key=name)
-                if loaded[name].env_name != run.env_name:
-                    raise ConfigError(f"{name}: trained on {loaded[name].env_name}, "
-                                      f"not {run.env_name}")
+        with Signals(graceful=False):
+            a = parse(Args, argv)
+            run = policies.load(a.run, key="run")
+            dirs = {"run": a.run, "expert": a.expert or str(SHIPPED / run.env_name), "gail": a.gail}
+            loaded = {"run": run}
+            for name in ("expert", "gail"):
+                if dirs[name] is not None:
+                    loaded[name] = policies.load(dirs[name], key=name)
+                    if loaded[name].env_name != run.env_name:
+                        raise ConfigError(f"{name}: trained on {loaded[name].env_name}, "
+                                          f"not {run.env_name}")
+            print(f"rolling out {a.episodes} episodes of each of {', '.join(loaded)}", flush=True)
+            returns = {name: policies.returns(agent, a.episodes, jax.random.PRNGKey(a.seed),
+                                              a.mode == "mean")
+                       for name, agent in loaded.items()}
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    n, seed, mean_action = int(args["episodes"]), int(args["seed"]), args["mode"] == "mean"
-    returns = {name: policies.returns(agent, n, jax.random.PRNGKey(seed), mean_action)
-               for name, agent in loaded.items()}
+    except KeyboardInterrupt as e:
+        print("interrupted: nothing written", file=sys.stderr)
+        return exit_code(e)
     alpha = run.config.alpha if run.config else 0.9
-    rep = report(returns, alpha=alpha, seed=seed, paired=("gail", "run"))
-    rep["config"] = {"env": run.env_name, "episodes": n, "mode": args["mode"], "alpha": alpha,
-                     "seed": seed, "dirs": {k: v for k, v in dirs.items() if v is not None}}
-    out = Path(args["out"] or Path(args["run"]) / f"evaluation-{args['mode']}-{n}.json")
-    out.write_text(json.dumps(rep, indent=2))
+    rep = report(returns, alpha=alpha, seed=a.seed, paired=("gail", "run"))
+    rep["config"] = {"env": run.env_name, "episodes": a.episodes, "mode": a.mode, "alpha": alpha,
+                     "seed": a.seed, "dirs": {k: v for k, v in dirs.items() if v is not None}}
+    out = Path(a.out or Path(a.run) / f"evaluation-{a.mode}-{a.episodes}.json")
+    write_atomic(out, json.dumps(rep, indent=2))
     print(table(rep))
     print(f"wrote {out}")
     return 0

@@ -14,13 +14,15 @@ segment per command (its card, commit, date, command, and the steps it trained).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
 from rail_jax import envs, ppo, provenance
-from rail_jax.config import ConfigError, parse_tool_args, tool_int
+from rail_jax.options import ConfigError, above, at_least, help_text, option, parse, wants_help
+from rail_jax.rundir import EXIT_SIGNAL, Signals, exit_code, write_atomic
 
 
 class _Stop(Exception):
@@ -38,8 +40,10 @@ def resume_step(meta: dict, checkpoints: list[Path]) -> int:
 
 
 def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | None = None,
-          num_evals: int = 20, command: str = "rail_jax.expert.train", **overrides) -> dict:
-    """Trains (or resumes) an expert in `out`; returns expert.json's contents."""
+          num_evals: int = 20, command: str = "rail_jax.expert.train", stop=lambda: False,
+          **overrides) -> dict:
+    """Trains (or resumes) an expert in `out`; returns expert.json's contents. Ends at the
+    first checkpoint past `max_seconds`, or where `stop()` is true."""
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import networks as ppo_networks
 
@@ -79,10 +83,10 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
                **{k: float(v) for k, v in metrics.items()}}
         log.write(json.dumps(row) + "\n")
         log.flush()
-        meta_path.write_text(json.dumps(meta, indent=2))
+        write_atomic(meta_path, json.dumps(meta, indent=2))
         print(f"{done + step:>12,} steps | return {row.get('eval/episode_reward', float('nan')):9.2f}"
               f" | {row.get('training/sps', 0):>9,.0f} steps/s", flush=True)
-        if max_seconds is not None and time.time() - t0 > max_seconds:
+        if stop() or max_seconds is not None and time.time() - t0 > max_seconds:
             raise _Stop
 
     try:
@@ -93,27 +97,52 @@ def train(env_name: str, out: str | Path, seed: int = 0, max_seconds: float | No
         pass
     finally:
         log.close()
-    meta_path.write_text(json.dumps(meta, indent=2))
+    write_atomic(meta_path, json.dumps(meta, indent=2))
     return meta
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    env: str | None = option(None, "the task", choices=tuple(envs.TASKS), required=True)
+    seed: int = option(0, "brax PPO's seed", check=at_least(0))
+    out: str | None = option(None, "the expert's directory; none: runs/expert-ENV")
+    num_timesteps: int | None = option(None, "env steps in all; none: the published setting",
+                                       check=at_least(1))
+    num_envs: int | None = option(None, "parallel envs; none: the published setting",
+                                  check=at_least(1))
+    num_evals: int = option(20, "evaluations (each writes a checkpoint)", check=at_least(1))
+    max_seconds: float | None = option(None, "end this command at the first checkpoint past "
+                                       "this many seconds (the same command resumes)",
+                                       check=above(0))
+
+
 def main(argv: list[str]) -> int:
+    if wants_help(argv):
+        print(help_text("python -m rail_jax.expert", Args))
+        return 0
+    command = "python -m rail_jax.expert " + " ".join(argv)
     try:
-        a = parse_tool_args(argv, dict(env=None, seed="0", out=None, num_timesteps=None,
-                                       num_envs=None, num_evals="20", max_seconds=None),
-                            required="env")
-        envs.task(a["env"])
-        overrides = {k: tool_int(a, k, 1) for k in ("num_timesteps", "num_envs") if a[k] is not None}
-        ppo.settings(a["env"], **overrides)
-        max_seconds = float(a["max_seconds"]) if a["max_seconds"] else None
-        out = a["out"] or f"runs/expert-{a['env']}"
-        meta = train(a["env"], out, tool_int(a, "seed"), max_seconds, tool_int(a, "num_evals", 1),
-                     "python -m rail_jax.expert " + " ".join(argv), **overrides)
+        a = parse(Args, argv)
+        overrides = {k: getattr(a, k) for k in ("num_timesteps", "num_envs")
+                     if getattr(a, k) is not None}
+        ppo.settings(a.env, **overrides)
+        out = a.out or f"runs/expert-{a.env}"
+        with Signals() as signals:
+            meta = train(a.env, out, a.seed, a.max_seconds, a.num_evals, command,
+                         stop=lambda: signals.received is not None, **overrides)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        print(f"interrupted twice: stopped at once; the same command continues from the last "
+              f"checkpoint: {command}", file=sys.stderr)
+        return exit_code(e)
     print(f"{out}: {meta['env_steps']:,} of {meta['settings']['num_timesteps']:,} steps in "
           f"{meta['seconds']:.0f} s")
+    if signals.received is not None and meta["env_steps"] < meta["settings"]["num_timesteps"]:
+        print(f"interrupted at {meta['env_steps']:,} env steps; the same command continues: "
+              f"{command}", file=sys.stderr)
+        return EXIT_SIGNAL[signals.received]
     return 0
 
 

@@ -15,47 +15,23 @@ true cost against λ_CVaR, mean ± std over seeds).
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import checkpoint, envs, learner, provenance
-from rail_jax.config import Config, ConfigError, from_dict, help_text, parse_overrides, split_args, to_dict
-from rail_jax.train import load_demos, resume_log
+from rail_jax import checkpoint, demos, envs, loop, options, provenance, rundir
+from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, to_dict
+from rail_jax.members import Member, grid, init_states, make_step, member, stack
+from rail_jax.options import at_least, option, wants_help
+from rail_jax.rundir import RunStopped, write_atomic
 
-MEMBERS = "members"  # the vmapped axis of a sweep
 # marks a work directory whose checkpoints hold only what rollouts read (experiments/eval_pack.py)
 EVAL_ONLY = "eval-only.json"
-
-
-@dataclasses.dataclass(frozen=True)
-class Member:
-    lambda_cvar: float
-    alpha: float
-    seed: int
-
-
-def members(lambdas, alphas, seeds) -> list[Member]:
-    return [Member(lam, a, s) for lam, a, s in itertools.product(lambdas, alphas, seeds)]
-
-
-def init_states(cfg: Config, env, ms: list[Member]):
-    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in ms])
-    lams = jnp.array([m.lambda_cvar for m in ms], jnp.float32)
-    alphas = jnp.array([m.alpha for m in ms], jnp.float32)
-    return jax.vmap(lambda k, lam, a: learner.init_state(cfg, env, k, lam, a))(keys, lams, alphas)
-
-
-def make_step(cfg: Config, env, expert=None):
-    """Every member's train step at once: states stacked on a leading axis -> (states, metrics)."""
-    return jax.vmap(learner.make_train_step(cfg, env, expert, axis_name=MEMBERS),
-                    axis_name=MEMBERS)
 
 
 def run(cfg: Config, ms: list[Member], expert=None, progress=True,
@@ -65,76 +41,57 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     `max_seconds`, stops at the first iteration past that many seconds of this call, and with
     `until` at that iteration at the latest; either saves a checkpoint there and returns None
     if cfg.iterations is not reached (resume goes on). sweep.json lists each call's iterations
-    with its card, commit (at its start) and `command`."""
+    with its card, commit (at its start) and `command`. Raises RunStopped, after a checkpoint
+    of the last good iteration, on SIGINT/SIGTERM or a non-finite value in any member."""
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
-        expert = load_demos(cfg)
+        expert = demos.for_config(cfg)
     out = Path(cfg.out)
     dirs = [out / f"member-{i:02d}" for i in range(len(ms))]
-    for d, m in zip(dirs, ms, strict=True):
-        d.mkdir(parents=True, exist_ok=True)
-        member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
-        (d / "config.json").write_text(json.dumps(to_dict(member_cfg), indent=2))
-    meta_path = out / "sweep.json"
-    segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
-    meta = {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms],
-            "segments": segments}
-    meta_path.write_text(json.dumps(meta, indent=2))
-    step = jax.jit(make_step(cfg, env, expert))
     states = init_states(cfg, env, ms)
     if cfg.resume is not None:
         states = _restore(states, dirs)
-    mngrs = [checkpoint.manager(d) for d in dirs]  # after _restore: a manager caches its steps
     start = int(states.iteration[0])
     end = cfg.iterations if until is None else min(until, cfg.iterations)
     if start < end and (out / EVAL_ONLY).is_file():
         raise ConfigError(f"{out} is an evaluation pack (its discriminators and critics are "
                           f"zeroed); train from the work directory it was packed from")
-    t_call = time.time()
-    t0 = t_call - max(resume_log(d / "metrics.jsonl", start) for d in dirs)
-    logs = [open(d / "metrics.jsonl", "a") for d in dirs]
+    if cfg.resume is None and cfg.overwrite and out.is_dir():
+        shutil.rmtree(out)
+    for d, m in zip(dirs, ms, strict=True):
+        d.mkdir(parents=True, exist_ok=True)
+        member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
+        write_atomic(d / "config.json", json.dumps(to_dict(member_cfg), indent=2))
+    meta_path = out / "sweep.json"
+    segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
+    meta = {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms],
+            "segments": segments}
+    write_atomic(meta_path, json.dumps(meta, indent=2))
     # the commit that trains, read now: a result written later must not name a commit made
     # while it ran
     started = provenance.record(command or " ".join(sys.argv))
-    it = start
-    for it in range(start + 1, end + 1):
-        states, metrics = step(states)
-        stop = it == end or max_seconds is not None and time.time() - t_call > max_seconds
-        metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
-        wall = time.time() - t0
-        # logged and flushed before the checkpoint, so that a command killed at any point
-        # leaves every checkpointed iteration in the log (buffered rows once went missing)
-        for i, log in enumerate(logs):
-            row = {k: float(v[i]) for k, v in metrics.items()}
-            log.write(json.dumps({"iteration": it, **row, "train/wall_s": wall}) + "\n")
-            log.flush()
-        if it % cfg.checkpoint_every == 0 or stop:
-            # one transfer of the stacked state, not one per member and leaf: 80 Hopper members'
-            # saves took 17-26 s on an H200, and on this CPU 6.5 s against 4.1 s from the host
-            host = jax.device_get(states)
-            for i, mngr in enumerate(mngrs):
-                checkpoint.save(mngr, it, _member(host, i))
+
+    def show(it, m):
         if progress:
-            steps = metrics["train/env_steps"].sum()
-            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {steps / wall:>10,.0f} env steps/s "
-                  f"| return {metrics['train/return_mean'].mean():9.2f}", flush=True)
-        if stop:
-            break
-    for log in logs:
-        log.close()
-    for mngr in mngrs:
-        mngr.close()
-    if it > start:
-        segments.append({**started, "iterations": f"{start + 1}-{it}"})
-        meta_path.write_text(json.dumps(meta, indent=2))
+            ret = m["train/return_mean"]  # NaN in members where no episode ended
+            mean = ret[np.isfinite(ret)].mean() if np.isfinite(ret).any() else np.nan
+            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | "
+                  f"{m['train/steps_per_s'].sum():>10,.0f} env steps/s | return {mean:9.2f}",
+                  flush=True)
+
+    try:
+        it = loop.train(cfg, dirs, states, jax.jit(make_step(cfg, env, expert)), stacked=True,
+                        resumed=cfg.resume is not None, resume_command=f"python -m rail_jax.sweep "
+                        f"resume={out}", progress_fn=show, end=until, max_seconds=max_seconds)
+    finally:
+        saved = max(checkpoint.steps(dirs[0]), default=0)
+        if saved > start:
+            segments.append({**started, "iterations": f"{start + 1}-{saved}"})
+            write_atomic(meta_path, json.dumps(meta, indent=2))
     if it < cfg.iterations:
         return None
     final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
     return write_summary(out, ms, {k: np.array([f[k] for f in final]) for k in final[0]})
-
-
-def _member(states, i: int):
-    return jax.tree.map(lambda x: x[i], states)
 
 
 def _restore(states, dirs: list[Path]):
@@ -152,8 +109,7 @@ def _restore(states, dirs: list[Path]):
     step = max(common)
     for d in dirs:
         checkpoint.delete_after(d, step)
-    restored = [checkpoint.restore(d, _member(states, i), step) for i, d in enumerate(dirs)]
-    return jax.tree.map(lambda *x: jnp.stack(x), *restored)
+    return stack([checkpoint.restore(d, member(states, i), step) for i, d in enumerate(dirs)])
 
 
 def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
@@ -196,11 +152,14 @@ def _plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
-def _floats(key: str, text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise ConfigError(f"{key}: expected comma-separated floats, got {text!r}") from None
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    lambda_cvar: tuple[float, ...] | None = option(
+        None, "λ_CVaR of the members, comma-separated; none: the task's Table 1 value",
+        check=at_least(0))
+    alpha: tuple[float, ...] | None = option(None, "α of the members, comma-separated; none: 0.9",
+                                             check=options.within(0, 1))
+    seeds: int = option(1, "seeds of each (λ_CVaR, α): seed, seed+1, ...", check=at_least(1))
 
 
 def _resumed(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
@@ -210,42 +169,54 @@ def _resumed(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
         base, ms = from_dict(saved["config"]), [Member(**m) for m in saved["members"]]
     except (OSError, ValueError, TypeError, KeyError) as e:
         raise ConfigError(f"resume: cannot read {path} ({e})") from None
-    cfg = dataclasses.replace(parse_overrides(argv, base), out=run_dir, resume=run_dir)
-    return cfg.resolved(), ms
+    return rundir.resumed(argv, base, run_dir), ms
+
+
+def done_iterations(cfg: Config, n: int) -> int:
+    """The last iteration every one of a sweep's n members has checkpointed (0: none)."""
+    held = [set(checkpoint.steps(Path(cfg.out) / f"member-{i:02d}")) for i in range(n)]
+    return max(set.intersection(*held), default=0)
 
 
 def parse(argv: list[str]) -> tuple[Config, list[Member]]:
-    sweep, rest = split_args(argv, {"lambda_cvar": None, "alpha": None, "seeds": "1"})
+    """The sweep's config and members from its command line; checks, before anything is
+    written, that a new sweep's out= can hold it and that a resume has something to do."""
+    own, rest = options.split(argv, Grid)
+    g = options.parse(Grid, own)
     cfg = parse_overrides(rest)
     if cfg.resume is not None:
+        if own:
+            raise ConfigError(f"{own[0].partition('=')[0]}: a resumed sweep keeps its members")
         return _resumed(cfg.resume, rest)
     cfg = cfg.resolved()
-    lambdas = _floats("lambda_cvar", sweep["lambda_cvar"]) if sweep["lambda_cvar"] else [cfg.lambda_cvar]
-    alphas = _floats("alpha", sweep["alpha"]) if sweep["alpha"] else [cfg.alpha]
-    if not sweep["seeds"].isdigit() or int(sweep["seeds"]) < 1:
-        raise ConfigError(f"seeds: must be an integer >= 1, got {sweep['seeds']!r}")
-    seeds = [cfg.seed + i for i in range(int(sweep["seeds"]))]
-    for lam in lambdas:  # the same range checks as a single run
-        parse_overrides([f"lambda_cvar={lam}"])
-    for a in alphas:
-        parse_overrides([f"alpha={a}"])
     if cfg.out is None:
         cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")
-    return cfg, members(lambdas, alphas, seeds)
+    rundir.check_out(Path(cfg.out), cfg.overwrite)
+    seeds = [cfg.seed + i for i in range(g.seeds)]
+    return cfg, grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds)
 
 
 def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help") for a in argv):
-        print(help_text("rail_jax.sweep").replace("[key=value ...]", "lambda_cvar=L1,L2 alpha=A1,.. "
-                                                  "seeds=N [key=value ...]"))
+    if wants_help(argv):
+        print(options.help_text("python -m rail_jax.sweep", Grid, Config, usage="lambda_cvar=L1,L2,.. "
+                                "[alpha=A1,..] [seeds=N] [key=value ...]"))
         return 0
     try:
         cfg, ms = parse(argv)
-        expert = load_demos(cfg) if cfg.reward == "gail" else None
+        if cfg.resume is not None:
+            rundir.check_iterations(cfg, done_iterations(cfg, len(ms)))
+        expert = demos.for_config(cfg) if cfg.reward == "gail" else None
+        run(cfg, ms, expert, command="python -m rail_jax.sweep " + " ".join(argv))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    run(cfg, ms, expert, command="python -m rail_jax.sweep " + " ".join(argv))
+    except RunStopped as e:
+        print(str(e), file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt as e:
+        print("interrupted twice: stopped at once; continue from the newest checkpoint with: "
+              f"python -m rail_jax.sweep resume={cfg.out}", file=sys.stderr)
+        return rundir.exit_code(e)
     print(f"results in {cfg.out}/ (member-NN/, summary.json, summary.md, summary.png)")
     return 0
 

@@ -1,16 +1,12 @@
 """experiments/across_seeds.py on synthetic tables: the largest episode count, seeds counted."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from experiment_scripts import load
 
-spec = importlib.util.spec_from_file_location(
-    "across_seeds", Path(__file__).parents[1] / "experiments" / "across_seeds.py")
-across_seeds = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(across_seeds)
+across_seeds = load("across_seeds")
 
 
 def _tab(per_seed_cvar, shift=0.0):

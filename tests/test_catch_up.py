@@ -1,27 +1,23 @@
 """experiments/catch_up.py: members left without a common checkpoint train again to the
 leaders' iteration, as they would have in the whole sweep."""
 
-import importlib.util
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
+from experiment_scripts import load
 
-from rail_jax import checkpoint, sweep
+from rail_jax import checkpoint, members, sweep
 from rail_jax.config import Config
-from rail_jax.train import load_demos
+from rail_jax.demos import for_config as load_demos
 
-spec = importlib.util.spec_from_file_location(
-    "catch_up", Path(__file__).parents[1] / "experiments" / "catch_up.py")
-catch_up = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(catch_up)
+catch_up = load("catch_up")
 
 
 def test_lagging_members_train_to_the_leaders_iteration(tmp_path):
     cfg = Config(env="reacher", num_envs=4, segment_steps=10, iterations=4, value_steps=1, checkpoint_every=1,
                  out=str(tmp_path)).resolved()
-    ms = sweep.members([0.0, 0.25], [0.9], [0])
+    ms = members.grid([0.0, 0.25], [0.9], [0])
     assert sweep.run(cfg, ms, load_demos(cfg), progress=False, until=3) is None
     assert catch_up.lagging(tmp_path) == ([], 3)
     assert catch_up.main([f"work={tmp_path}"]) == 0  # nothing to do

@@ -1,3 +1,5 @@
+import dataclasses
+import importlib
 import json
 import subprocess
 import sys
@@ -5,28 +7,86 @@ import sys
 import numpy as np
 import pytest
 
-from rail_jax import demos, train
+from rail_jax import demos, options, train
+from rail_jax.config import Config
+from rail_jax.options import ConfigError, at_least, option, within
+
+COMMANDS = ["train", "sweep", "evaluate", "bench", "expert", "demos"]
 
 
-def test_help_lists_every_key(capsys):
-    assert train.main(["--help"]) == 0
+@pytest.mark.parametrize("tool", COMMANDS)
+def test_every_command_answers_help_with_every_key(capsys, tool):
+    """Each key with its default (or "required") and a description, allowed values listed."""
+    module = importlib.import_module(f"rail_jax.{tool}")
+    classes = ([Config] if tool == "train" else [module.Grid, Config] if tool == "sweep"
+               else [module.Args])
+    assert module.main(["--help"]) == 0
     out = capsys.readouterr().out
-    for key in ("env", "lambda_cvar", "alpha", "nu_lr", "seed", "num_envs", "iterations",
-                "expert", "out", "resume"):
-        assert f"  {key} " in out
+    assert out.startswith(f"usage: python -m rail_jax.{tool} ")
+    lines = out.splitlines()
+    for cls in classes:
+        for f in dataclasses.fields(cls):
+            i = next(i for i, line in enumerate(lines) if line.startswith(f"  {f.name}  ("))
+            assert "required" in lines[i] or "default" in lines[i]
+            assert lines[i + 1].startswith("      ") and lines[i + 1].strip(), f.name
+            if f.metadata.get("choices"):
+                block = " ".join(lines[i + 1:i + 4])
+                assert "one of: " in block, f.name
+
+
+@dataclasses.dataclass(frozen=True)
+class _Args:
+    name: str | None = option(None, "a required name", required=True)
+    count: int = option(2, "a count", check=at_least(1))
+    sizes: tuple[int, ...] = option((1, 2), "sizes")
+    rate: float | None = option(None, "a rate", check=within(0, 1))
+    flag: bool = option(False, "a flag")
+    mode: str = option("a", "a mode", choices=("a", "b"))
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["name=x"], _Args("x")),
+    (["name=x", "count=5", "sizes=4,8,16", "rate=0.5", "flag=true", "mode=b"],
+     _Args("x", 5, (4, 8, 16), 0.5, True, "b")),
+    (["name=x", "rate=none", "flag=0"], _Args("x")),
+])
+def test_options_parse(argv, expected):
+    assert options.parse(_Args, argv) == expected
+
+
+@pytest.mark.parametrize("argv, message", [
+    ([], "name: required (a required name)"),
+    (["name=x", "count=0"], "count: must be >= 1, got 0"),
+    (["name=x", "count=two"], "count: expected an integer, got 'two'"),
+    (["name=x", "sizes=4,x"], "sizes: expected comma-separated integers, got '4,x'"),
+    (["name=x", "rate=1"], "rate: must be in (0, 1), got 1.0"),
+    (["name=x", "flag=yes"], "flag: expected true or false, got 'yes'"),
+    (["name=x", "mode=c"], "mode: must be one of a, b, got 'c'"),
+    (["name=x", "cont=3"], "cont: unknown key; did you mean count?"),
+    (["name"], "name: expected key=value"),
+])
+def test_options_errors_name_their_key(argv, message):
+    with pytest.raises(ConfigError) as e:
+        options.parse(_Args, argv)
+    assert str(e.value).startswith(message), str(e.value)
+
+
+def test_options_split_takes_a_commands_own_keys():
+    assert options.split(["name=x", "env=hopper", "count=3", "seed=1"], _Args) == (
+        ["name=x", "count=3"], ["env=hopper", "seed=1"])
 
 
 @pytest.mark.parametrize("args, key", [
     (["lamda_cvar=0.5"], "lamda_cvar: unknown key; did you mean lambda_cvar"),
     (["num_env=4"], "did you mean num_envs"),
-    (["num_envs=many"], "num_envs: expected int"),
+    (["num_envs=many"], "num_envs: expected an integer"),
     (["alpha=1.0"], "alpha: must be in (0, 1)"),
     (["alpha=0"], "alpha: must be in (0, 1)"),
     (["lambda_cvar=-0.1"], "lambda_cvar: must be >= 0"),
     (["num_envs=0"], "num_envs: must be >= 1"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
-    (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected bool"),
+    (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected true or false"),
 ])
 def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
     out = tmp_path / "run"

@@ -2,7 +2,6 @@
 none of what training needs beyond the policy, and cannot be trained from; packs of a window's
 checkpoints made apart (experiments/pack_work.sh) unpack into one that evaluates the same."""
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -12,22 +11,14 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from experiment_scripts import load
 
-from rail_jax import checkpoint, policies, sweep
+from rail_jax import checkpoint, members, policies, sweep
 from rail_jax.config import Config, ConfigError
 from rail_jax.demos import SHIPPED
-from rail_jax.train import load_demos
+from rail_jax.demos import for_config as load_demos
 
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(
-        name, Path(__file__).parents[1] / "experiments" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-eval_pack, reproduce = _load("eval_pack"), _load("reproduce")
+eval_pack, reproduce = load("eval_pack"), load("reproduce")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +26,7 @@ def work(tmp_path_factory):
     work = tmp_path_factory.mktemp("trained") / "work"
     cfg = Config(env="reacher", num_envs=4, segment_steps=10, iterations=3, value_steps=1, checkpoint_every=1,
                  out=str(work)).resolved()
-    assert sweep.run(cfg, sweep.members([0.0, 0.25], [0.9], [0]), load_demos(cfg), progress=False)
+    assert sweep.run(cfg, members.grid([0.0, 0.25], [0.9], [0]), load_demos(cfg), progress=False)
     return work
 
 

@@ -155,11 +155,11 @@ def test_quota_batches_hold_the_pairs_asked_for(hopper):
 def test_sweep_members_of_a_quota_batch_train_as_alone(hopper):
     """Under a sweep's vmap the members' loops stop together and their resets share one test;
     each member's iteration is still its own."""
-    from rail_jax import sweep
+    from rail_jax import members
     cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 40,
                  sampler="episodes")
-    ms = sweep.members([0.0], [0.9], [0, 1])
-    _, together = jax.jit(sweep.make_step(cfg, hopper))(sweep.init_states(cfg, hopper, ms))
+    ms = members.grid([0.0], [0.9], [0, 1])
+    _, together = jax.jit(members.make_step(cfg, hopper))(members.init_states(cfg, hopper, ms))
     step = jax.jit(learner.make_train_step(cfg, hopper))
     for i, m in enumerate(ms):
         _, alone = step(learner.init_state(cfg, hopper, jax.random.PRNGKey(m.seed)))

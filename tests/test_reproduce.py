@@ -1,23 +1,19 @@
 """experiments/reproduce.py end to end on Reacher at toy scale: a command stopped by
 max_seconds, the same command going on, and the table the issue specifies."""
 
-import importlib.util
 import json
 import shutil
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+from experiment_scripts import load
 
 from rail_jax import checkpoint, policies, sweep
 from rail_jax.config import ConfigError
 from rail_jax.demos import SHIPPED
 
-spec = importlib.util.spec_from_file_location(
-    "reproduce", Path(__file__).parents[1] / "experiments" / "reproduce.py")
-reproduce = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(reproduce)
+reproduce = load("reproduce")
 
 
 def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch):

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import checkpoint, envs, learner, train
+from rail_jax import checkpoint, envs, learner, rundir, train
 from rail_jax.config import from_dict
 
 TINY = ["env=reacher", "num_envs=4", "segment_steps=25", "value_steps=1", "checkpoint_every=1"]
@@ -132,7 +132,7 @@ def test_non_finite_values_stop_the_run_at_the_last_finite_checkpoint(tmp_path, 
     run = tmp_path / "run"
     code = train.main(TINY + ["iterations=5", "checkpoint_every=50", "value_lr=1e30",
                               f"out={run}"])
-    assert code == train.EXIT_NONFINITE
+    assert code == rundir.EXIT_NONFINITE
     err = _error(capsys).strip().splitlines()[-1]
     assert err.startswith("error: train/") and " is not finite at iteration " in err, err
     stopped = int(err.split(" is not finite at iteration ")[1].split(";")[0])
@@ -143,27 +143,70 @@ def test_non_finite_values_stop_the_run_at_the_last_finite_checkpoint(tmp_path, 
     assert all(np.isfinite(x).all() for x in jax.tree.leaves((state.policy, state.value)))
 
 
+def _wait_for(path: Path, lines: int, p: subprocess.Popen):
+    deadline = time.time() + 300
+    while not (path.is_file() and path.read_text().count("\n") >= lines) and time.time() < deadline:
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.5)
+
+
+@pytest.mark.parametrize("tool", ["train", "sweep"])
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_stops_after_the_iteration_with_a_checkpoint(tmp_path, sig, code):
+def test_a_signal_stops_after_the_iteration_with_a_checkpoint(tmp_path, sig, code, tool):
     run = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "rail_jax.train", *TINY, "iterations=1000",
+    grid = ["lambda_cvar=0,0.25"] if tool == "sweep" else []
+    p = subprocess.Popen([sys.executable, "-m", f"rail_jax.{tool}", *TINY, *grid, "iterations=1000",
                           "checkpoint_every=1000", f"out={run}"], stderr=subprocess.PIPE,
                          stdout=subprocess.DEVNULL, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    log = run / "metrics.jsonl"
-    deadline = time.time() + 300
-    while not (log.is_file() and log.read_text().count("\n") >= 2) and time.time() < deadline:
-        time.sleep(0.5)
+    member = run / "member-00" if tool == "sweep" else run
+    log = member / "metrics.jsonl"
+    _wait_for(log, 2, p)
     p.send_signal(sig)
     _, err = p.communicate(timeout=300)
     assert p.returncode == code, err
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
     assert last.startswith("interrupted at iteration ") and last.endswith(
-        f"; continue with: python -m rail_jax.train resume={run}")
+        f"; continue with: python -m rail_jax.{tool} resume={run}")
     n = int(last.split()[3].rstrip(";"))
-    assert checkpoint.steps(run) == [n]
+    assert checkpoint.steps(member) == [n]
     assert len(log.read_text().splitlines()) == n
-    assert train.main([f"resume={run}", f"iterations={n + 1}"]) == 0
+    import importlib
+
+    assert importlib.import_module(f"rail_jax.{tool}").main([f"resume={run}", f"iterations={n + 1}"]) == 0
+
+
+def test_evaluate_stops_on_a_signal_without_a_traceback_or_a_report(done_run, tmp_path):
+    out = tmp_path / "report.json"
+    p = subprocess.Popen([sys.executable, "-m", "rail_jax.evaluate", f"run={done_run}",
+                          "episodes=200000", f"out={out}"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert p.stdout.readline().startswith("rolling out 200000 episodes")
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 143 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == "interrupted: nothing written"
+    assert not out.exists()
+
+
+def test_sweep_refuses_an_existing_run_and_a_resume_with_nothing_to_do(tmp_path, capsys):
+    from rail_jax import sweep
+
+    run = tmp_path / "sweep"
+    assert sweep.main(TINY + ["lambda_cvar=0,0.25", "iterations=2", f"out={run}"]) == 0
+    before = digest(run)
+    assert sweep.main(TINY + ["lambda_cvar=0", "iterations=1", f"out={run}"]) == 2
+    assert _error(capsys).startswith(f"error: out: {run} already holds a run; resume={run} "
+                                     "continues it, overwrite=true replaces it")
+    assert sweep.main([f"resume={run}"]) == 2
+    assert _error(capsys).startswith(f"error: iterations: {run} has done 2 iterations")
+    assert sweep.main([f"resume={run}", "env=hopper"]) == 2
+    assert "env: " in _error(capsys)
+    assert sweep.main([f"resume={run}", "seeds=3"]) == 2
+    assert _error(capsys).startswith("error: seeds: a resumed sweep keeps its members")
+    assert digest(run) == before
+    assert sweep.main(TINY + ["lambda_cvar=0", "iterations=1", "overwrite=true", f"out={run}"]) == 0
+    assert sorted(p.name for p in run.glob("member-*")) == ["member-00"]
 
 
 def test_demos_never_overwrite_a_file_unasked(tmp_path, capsys):
@@ -184,7 +227,7 @@ def test_demos_never_overwrite_a_file_unasked(tmp_path, capsys):
 
 @pytest.mark.parametrize("tool, args, message", [
     ("demos", ["expert=x", "n=abc", "out=/tmp/never.npz"], "n: expected an integer, got 'abc'"),
-    ("bench", ["env=reacher", "num_envs=abc"], "num_envs: expected an integer, got 'abc'"),
+    ("bench", ["env=reacher", "num_envs=abc"], "num_envs: expected comma-separated integers, got 'abc'"),
     ("expert", ["env=reacher", "num_timesteps=abc"], "num_timesteps: expected an integer"),
     ("evaluate", ["run=/nonexistent"], "run: cannot read /nonexistent/config.json"),
 ])
@@ -194,3 +237,34 @@ def test_tool_errors_name_their_key(capsys, tool, args, message):
     assert importlib.import_module(f"rail_jax.{tool}").main(args) == 2
     err = _error(capsys)
     assert err.startswith("error: " + message), err
+
+
+def _events(run: Path) -> dict:
+    """{(tag, step): value} of a run's TensorBoard files, read as TFRecords of Event protos."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    out = {}
+    for f in sorted((run / "tensorboard").glob("events.out.tfevents.*")):
+        data = f.read_bytes()
+        at = 0
+        while at < len(data):
+            (n,) = struct.unpack("<Q", data[at:at + 8])
+            event = event_pb2.Event.FromString(data[at + 12:at + 12 + n])
+            at += 12 + n + 4
+            for v in event.summary.value:
+                out[(v.tag, event.step)] = v.simple_value
+    return out
+
+
+def test_tensorboard_events_hold_the_logged_metrics(done_run):
+    events = _events(done_run)
+    rows = [json.loads(x) for x in (done_run / "metrics.jsonl").read_text().splitlines()]
+    for r in rows:
+        for k, v in r.items():
+            if k != "iteration" and np.isfinite(v):
+                assert events[(k, r["iteration"])] == pytest.approx(v, rel=1e-6), k
+            elif k != "iteration":
+                assert (k, r["iteration"]) not in events
+    assert {s for _, s in events} == {1, 2, 3}

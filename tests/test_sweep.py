@@ -6,7 +6,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import learner, sweep
+from rail_jax import learner, members, sweep
 from rail_jax.config import Config
 
 CFG = Config(env="reacher", num_envs=4, segment_steps=30, iterations=2, value_steps=1).resolved()
@@ -14,7 +14,7 @@ CFG = Config(env="reacher", num_envs=4, segment_steps=30, iterations=2, value_st
 
 def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
     demos = reacher_demos[0]
-    ms = sweep.members([0.0, 0.5], [0.9], [0, 1])
+    ms = members.grid([0.0, 0.5], [0.9], [0, 1])
     cfg = dataclasses.replace(CFG, out=str(tmp_path))
     summary = sweep.run(cfg, ms, demos, progress=False)
     assert len(summary["rows"]) == 2 and (tmp_path / "summary.png").is_file()
@@ -30,12 +30,12 @@ def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
 
 
 def test_sweep_compiles_once(reacher, reacher_demos):
-    ms = sweep.members([0.0, 0.25], [0.9, 0.8], [3])
-    states = sweep.init_states(CFG, reacher, ms)
+    ms = members.grid([0.0, 0.25], [0.9, 0.8], [3])
+    states = members.init_states(CFG, reacher, ms)
     # A compiled executable raises when fed other types than it was compiled for, so feeding it
     # its own output proves one compilation serves every iteration (jit's _cache_size() can read
     # 0 late in a long test session, when its fast-path cache has been bypassed).
-    step = jax.jit(sweep.make_step(CFG, reacher, reacher_demos[0]))
+    step = jax.jit(members.make_step(CFG, reacher, reacher_demos[0]))
     step = step.lower(states).compile()
     for _ in range(2):
         states, metrics = step(states)
@@ -45,18 +45,18 @@ def test_sweep_compiles_once(reacher, reacher_demos):
 
 def test_sweep_cli_errors(capsys):
     assert sweep.main(["lambda_cvar=0,x"]) == 2
-    assert capsys.readouterr().err.startswith("error: lambda_cvar: expected comma-separated floats")
+    assert capsys.readouterr().err.startswith("error: lambda_cvar: expected comma-separated numbers")
     assert sweep.main(["lambda_cvar=0,-1"]) == 2
     assert "lambda_cvar: must be >= 0" in capsys.readouterr().err
     assert sweep.main(["seeds=0"]) == 2
-    assert "seeds: must be an integer >= 1" in capsys.readouterr().err
+    assert "seeds: must be >= 1" in capsys.readouterr().err
 
 
 def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos, monkeypatch):
     from rail_jax import checkpoint, policies
 
     demos = reacher_demos[0]
-    ms = sweep.members([0.0, 0.25], [0.9], [0])
+    ms = members.grid([0.0, 0.25], [0.9], [0])
     whole, split = tmp_path / "whole", tmp_path / "split"
     base = dataclasses.replace(CFG, iterations=4, checkpoint_every=2)
     # a command killed just after a checkpoint must find that iteration on disk in the log

@@ -1,16 +1,12 @@
 """experiments/training_tails.py on a synthetic sweep: windows, pairing by seed, ties, errors."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from experiment_scripts import load
 
-spec = importlib.util.spec_from_file_location(
-    "training_tails", Path(__file__).parents[1] / "experiments" / "training_tails.py")
-training_tails = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(training_tails)
+training_tails = load("training_tails")
 
 
 def _sweep(tmp_path, rail_cvar, iterations=7):

@@ -1,21 +1,17 @@
 """experiments/weighted_episodes.py: the per-episode table against eq. A.2 recomputed in NumPy,
 and its summary on a table whose answers are known."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+from experiment_scripts import load
 
 from rail_jax import checkpoint, learner
 from rail_jax.config import Config, to_dict
 
-spec = importlib.util.spec_from_file_location(
-    "weighted_episodes", Path(__file__).parents[1] / "experiments" / "weighted_episodes.py")
-weighted_episodes = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(weighted_episodes)
+weighted_episodes = load("weighted_episodes")
 
 
 def _run_dir(tmp_path, reacher, nu, **overrides):
