@@ -14,6 +14,13 @@ __all__ = ["Config", "ConfigError", "from_dict", "parse_overrides", "to_dict", "
 
 POSITIVE, NON_NEGATIVE = at_least(1), at_least(0)
 
+# What `variant=` sets: the paper's RAIL (the defaults), or the authors' code's (github
+# Santara/RAIL adb9eed: policyopt/CVaR.py and policyopt/imitation.py).
+VARIANTS = {
+    "paper": {"nu_init": 0.0, "nu_scale_by_lambda": False, "disc_cvar_grad": "exact"},
+    "authors": {"nu_init": "uniform", "nu_scale_by_lambda": True, "disc_cvar_grad": "authors"},
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
@@ -23,8 +30,14 @@ class Config:
         "(reacher 0.25, hopper 0.5, ...)", check=at_least(0))
     alpha: float = option(0.9, "α of CVaR_α", check=within(0, 1))
     nu_lr: float = option(0.01, "ν's step size (gradient descent on H_α)", check=at_least(0))
-    nu_init: float | None = option(
-        0.0, "ν's start; none: VaR_α of the first batch's costs R (see README)")
+    variant: str = option(
+        "paper", "paper: RAIL as the paper's equations; authors: as the authors' code has it "
+        "(nu_init=uniform nu_scale_by_lambda=true disc_cvar_grad=authors, each key given "
+        "beside it still winning)", choices=tuple(VARIANTS))
+    nu_init: float | str | None = option(
+        0.0, "ν's start: a number; uniform: drawn uniform in [0, 1) from the seed, as the "
+        "authors' code does; none: VaR_α of the first batch's costs R (see README)",
+        check=(lambda v: not isinstance(v, str) or v == "uniform", "a number, none or uniform"))
     nu_scale_by_lambda: bool = option(False, "the authors' code's ν step, scaled by λ_CVaR")
     seed: int = option(0, "seed of the initial parameters and of every sampling key", check=NON_NEGATIVE)
     sampler: str = option(
@@ -76,8 +89,10 @@ class Config:
     disc_steps: int = option(1, "discriminator Adam steps an iteration", check=POSITIVE)
     disc_ent_coef: float = option(0.001, "the discriminator's entropy bonus", check=at_least(0))
     disc_cvar_grad: str = option(
-        "exact", "the discriminator's CVaR term: exact: autodiff of the estimator; paper: "
-        "Appendix A.1; none: left out (an ablation)", choices=("exact", "paper", "none"))
+        "exact", "the discriminator's CVaR term: exact: autodiff of eq. 8's estimator; paper: "
+        "Appendix A.1's gradient; authors: the authors' code's term, of the opposite sign "
+        "(see README); none: left out (an ablation)",
+        choices=("exact", "paper", "authors", "none"))
     value_lr: float = option(0.001, "the value function's Adam step size", check=above(0))
     value_steps: int = option(5, "value Adam steps an iteration", check=NON_NEGATIVE)
     checkpoint_every: int = option(50, "iterations between checkpoints (and at the end)",
@@ -128,8 +143,14 @@ def validate(cfg: Config) -> Config:
 
 
 def parse_overrides(argv: list[str], base: Config = Config()) -> Config:
-    """`key=value` strings on top of `base`; raises ConfigError for any bad one."""
-    return validate(parse(Config, argv, base))
+    """`key=value` strings on top of `base`; raises ConfigError for any bad one. A `variant=`
+    among them sets its preset's keys (VARIANTS) but those given beside it."""
+    cfg = parse(Config, argv, base)
+    given = {a.partition("=")[0] for a in argv}
+    if "variant" in given:
+        cfg = dataclasses.replace(cfg, **{k: v for k, v in VARIANTS[cfg.variant].items()
+                                          if k not in given})
+    return validate(cfg)
 
 
 def help_text(prog: str = "python -m rail_jax.train") -> str:

@@ -60,6 +60,31 @@ def policy_weights(costs, nu, alpha, lam) -> jax.Array:
     return lam / (1.0 - alpha) * jnp.maximum(costs - nu, 0.0)
 
 
+def authors_disc_weights(costs, lengths, nu, alpha, lam, gamma: float) -> jax.Array:
+    """The authors' per-trajectory weight of their discriminator term (github Santara/RAIL
+    adb9eed, policyopt/imitation.py, `reward_param_weights_trajspecific`):
+    w_D(ξ) = λ/(1−α)·1(R ≥ ν)·(1 − γ^L)/(1 − γ), L the trajectory's length. [B] -> [B]."""
+    return lam / (1.0 - alpha) * (costs >= nu) * (1.0 - gamma**lengths) / (1.0 - gamma)
+
+
+def authors_disc_term(costs, lengths, steps, nu, alpha, lam, gamma: float, mean_reward,
+                      valid=None) -> jax.Array:
+    """The CVaR term of the authors' discriminator loss, exactly as coded there:
+    `loss = loss_AL − λ·mean(CVaR_weights)·mean(rewards_B)`, which this returns without its
+    λ: mean(CVaR_weights) is w_D (`authors_disc_weights`, a constant) averaged over the
+    batch's steps, each trajectory's repeated on its `steps` in the batch, and mean(rewards_B)
+    the mean GAIL reward −log D_π over the policy's and the expert's pairs (`mean_reward`, the
+    only part with a gradient). Minimizing the loss therefore raises the reward of every pair
+    while tail trajectories exist: the opposite sign of eq. 8 (whose discriminator ascends
+    H_α, i.e. raises the tail's cost), and a term on every pair, not on the tail's.
+    `valid` ([E], segments): the trajectories that ended in this batch; the others weigh 0."""
+    w = authors_disc_weights(costs, lengths, nu, alpha, lam, gamma)
+    if valid is not None:
+        w = jnp.where(valid, w, 0.0)
+    mean_w = jnp.sum(w * steps) / jnp.maximum(jnp.sum(steps), 1.0)
+    return jax.lax.stop_gradient(mean_w) * mean_reward
+
+
 def disc_objective(step_costs, mask, nu, alpha, gamma: float, mode: str) -> jax.Array:
     """The discriminator's CVaR term H_α(R(D), ν) (eq. 8), whose gradient the discriminator ascends.
 
@@ -85,7 +110,7 @@ def disc_objective_from_sums(costs, cost_sums, length, nu, alpha, gamma: float, 
     if mode == "exact":
         return h_alpha(costs, nu, alpha, valid)
     if mode != "paper":
-        raise ValueError(f"disc_cvar_grad must be 'exact' or 'paper', got {mode!r}")
+        raise ValueError(f"disc_objective: mode must be 'exact' or 'paper', got {mode!r}")
     horizon = (1.0 - gamma**length) / (1.0 - gamma)
     tail = jax.lax.stop_gradient((costs >= nu) * horizon)
     return nu + sample_mean(tail * cost_sums / jnp.maximum(length, 1.0), valid) / (1.0 - alpha)

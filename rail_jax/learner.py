@@ -70,6 +70,15 @@ def _optimizers(cfg: Config):
     return optax.adam(cfg.value_lr), optax.adam(cfg.disc_lr)
 
 
+def _nu_init(cfg: Config, key: jax.Array) -> jax.Array:
+    """ν₀: cfg.nu_init; "uniform", the authors' `np.random.random()`, drawn here from a key
+    folded off the run's (the other keys' stream is left as it is, so a RAIL run and its GAIL
+    twin of one seed share every other draw); none: 0 until the first batch sets its VaR."""
+    if cfg.nu_init == "uniform":
+        return jax.random.uniform(jax.random.fold_in(key, 0x6e75), (), jnp.float32)
+    return jnp.asarray(0.0 if cfg.nu_init is None else cfg.nu_init, jnp.float32)
+
+
 def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -> TrainState:
     """A fresh state; lambda_cvar/alpha default to the config's and may be traced (sweeps)."""
     cfg = cfg.resolved()
@@ -82,7 +91,7 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -
     state = TrainState(
         policy=nets.policy.init(kp), value=value, disc=disc,
         value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
-        nu=f32(0.0 if cfg.nu_init is None else cfg.nu_init),
+        nu=_nu_init(cfg, key),
         hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
                    alpha=f32(cfg.alpha if alpha is None else alpha)),
         norm=running_statistics.init_state(jnp.zeros((o,), jnp.float32)),
@@ -129,24 +138,40 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
         e_logits = disc_logits(cfg, nets, state, params, e_obs, e_act)
         loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
                                         cfg.disc_ent_coef)
+        term = jnp.zeros((), jnp.float32)
         if with_cvar and cfg.disc_cvar_grad != "none":
             if ep.prefix_cost is not None:  # the earlier steps' costs, constants here
                 costs = costs + ep.prefix_cost
-            h = cvar.disc_objective_from_sums(costs, cost_sums, ep.lengths.astype(jnp.float32),
-                                              state.nu, state.hp.alpha, cfg.gamma,
-                                              cfg.disc_cvar_grad, ep.valid_episodes())
-            loss = loss - state.hp.lambda_cvar * h
-        return loss, acc
+            lengths, valid = ep.lengths.astype(jnp.float32), ep.valid_episodes()
+            if cfg.disc_cvar_grad == "authors":
+                # R by the discriminator this step starts from, as their code costs the batch
+                # before it fits D; the mean reward gives both sides equal weight, as their
+                # equal-sized expert sample does
+                e_cost = jnp.where(e_mask, gail.step_cost(e_logits), 0.0)
+                mean_reward = -0.5 * (jnp.sum(cost_sums) / jnp.maximum(ep.mask.sum(), 1)
+                                      + jnp.sum(e_cost) / jnp.maximum(e_mask.sum(), 1))
+                h = cvar.authors_disc_term(jax.lax.stop_gradient(costs), lengths,
+                                           ep.episode_sum(jnp.ones(ep.mask.shape)), state.nu,
+                                           state.hp.alpha, state.hp.lambda_cvar, cfg.gamma,
+                                           mean_reward, valid)
+                term = -state.hp.lambda_cvar * h  # the authors' sign: loss_AL − λ·term
+            else:
+                h = cvar.disc_objective_from_sums(costs, cost_sums, lengths, state.nu,
+                                                  state.hp.alpha, cfg.gamma, cfg.disc_cvar_grad,
+                                                  valid)
+                term = -state.hp.lambda_cvar * h  # eq. 8: D ascends λ·H_α
+            loss = loss + term
+        return loss, (acc, term)
 
     def step(carry, _):
         params, opt = carry
-        (loss, acc), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
         updates, opt = disc_tx.update(grads, opt, params)
-        return (optax.apply_updates(params, updates), opt), (loss, acc)
+        return (optax.apply_updates(params, updates), opt), (loss, aux)
 
-    (params, opt), (loss, acc) = jax.lax.scan(step, (state.disc, state.disc_opt), None,
-                                              length=cfg.disc_steps)
-    return params, opt, loss[-1], acc[0]
+    (params, opt), (loss, (acc, term)) = jax.lax.scan(step, (state.disc, state.disc_opt), None,
+                                                      length=cfg.disc_steps)
+    return params, opt, loss[-1], acc[0], term[0]
 
 
 def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: int, live=None):
@@ -312,8 +337,10 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             norm = running_statistics.update(norm, jnp.concatenate(expert[:2], -1),
                                              weights=expert[2].astype(jnp.float32))
             state = state.replace(disc_norm=norm)
-        disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"] = _update_disc(
+        disc, disc_opt, m["train/disc_loss"], m["train/disc_accuracy"], term = _update_disc(
             cfg, nets, state, ep, expert, with_cvar, n_chunks, live(ep))
+        if with_cvar:  # the CVaR term's share of D's loss at its first step this iteration
+            m["train/disc_cvar_term"] = term
         logits = disc_logits(cfg, nets, state, disc, ep.obs, ep.env_action)
         step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
@@ -361,6 +388,13 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
                               cfg.nu_lr, cfg.nu_scale_by_lambda, valid)
             m["train/cvar_weight_mean"] = cvar.sample_mean(w, valid)
             m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha, valid)
+            # whether and when the term acts: the share of trajectories in ν's tail, and the
+            # largest R (where it stands against ν); NaN where no trajectory ended
+            tail = (traj_cost >= state.nu).astype(jnp.float32)
+            some = jnp.any(valid) if valid is not None else True
+            m["train/cvar_tail_frac"] = jnp.where(some, cvar.sample_mean(tail, valid), jnp.nan)
+            m["train/cost_max"] = jnp.where(some, jnp.max(
+                traj_cost if valid is None else jnp.where(valid, traj_cost, -jnp.inf)), jnp.nan)
         policy, info, entropy = _update_policy(cfg, nets, state, ep, adv, n_chunks, live(ep))
         m.update({"train/kl": info.kl, "train/step_accepted": info.accepted.astype(jnp.float32),
                   "train/surrogate_gain": info.improvement, "train/entropy": entropy})

@@ -60,7 +60,10 @@ def _convert(key: str, text: str, tp):
     if type(None) in args:
         if text.lower() in ("none", ""):
             return None
-        tp = next(a for a in args if a is not type(None))
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) > 1:  # e.g. float | str: the first type the text reads as
+            return next((_scalar(a, text) for a in rest if _reads_as(a, text)), text)
+        tp = rest[0]
     if typing.get_origin(tp) is tuple:
         item = typing.get_args(tp)[0]
         try:
@@ -72,6 +75,14 @@ def _convert(key: str, text: str, tp):
         return _scalar(tp, text)
     except ValueError:
         raise ConfigError(f"{key}: expected {_KIND[tp]}, got {text!r}") from None
+
+
+def _reads_as(tp, text: str) -> bool:
+    try:
+        _scalar(tp, text)
+        return True
+    except ValueError:
+        return False
 
 
 def _scalar(tp, text: str):

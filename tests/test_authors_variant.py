@@ -1,0 +1,115 @@
+"""RAIL as its authors coded it (github Santara/RAIL adb9eed): ν₀ uniform in [0, 1), their
+discriminator term, the `variant=authors` preset, and the metrics that show when the CVaR term
+acts."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rail_jax import cvar, expert_data, gail, learner
+from rail_jax.config import Config, parse_overrides
+
+EPISODES = Config(env="reacher", num_envs=8, value_steps=1, sampler="episodes", min_total_sa=0,
+                  lambda_cvar=0.5)
+
+
+def test_authors_disc_term_is_their_codes_loss_cvar():
+    """Their TransitionClassifier: loss_CVaR = CVaR_weights.mean()·rewards_B.mean(), with
+    CVaR_weights np.repeat-ed over each trajectory's steps and rewards_B over the policy's B
+    pairs and as many expert pairs; written here with numpy as their code does it."""
+    rng = np.random.default_rng(0)
+    lengths = rng.integers(5, 40, size=9)
+    costs = -rng.uniform(0, 30, size=9)
+    nu, alpha, lam, gamma = -12.0, 0.9, 0.5, 0.995
+    b = lengths.sum()
+    policy_r, expert_r = rng.uniform(0, 3, size=b), rng.uniform(0, 3, size=b)
+    w = (lam / (1 - alpha)) * (costs >= nu) * (1 - gamma**lengths) / (1 - gamma)
+    reference = np.repeat(w, lengths).mean() * np.concatenate([policy_r, expert_r]).mean()
+    ours = cvar.authors_disc_term(jnp.asarray(costs), jnp.asarray(lengths, jnp.float32),
+                                  jnp.asarray(lengths, jnp.float32), nu, alpha, lam, gamma,
+                                  0.5 * (policy_r.mean() + expert_r.mean()))
+    assert float(ours) == pytest.approx(reference, rel=1e-5)
+    # its weights are constants: no gradient reaches D through R
+    grad = jax.grad(lambda c: cvar.authors_disc_term(c, lengths * 1.0, lengths * 1.0, nu, alpha,
+                                                     lam, gamma, 1.0))(jnp.asarray(costs))
+    assert not np.any(np.asarray(grad))
+
+
+def test_segments_weigh_only_the_trajectories_that_ended():
+    costs, lengths, steps = jnp.array([-1.0, -2.0]), jnp.array([10.0, 10.0]), jnp.array([4.0, 6.0])
+    both = cvar.authors_disc_term(costs, lengths, steps, -5.0, 0.9, 1.0, 0.9, 1.0)
+    first = cvar.authors_disc_term(costs, lengths, steps, -5.0, 0.9, 1.0, 0.9, 1.0,
+                                   valid=jnp.array([True, False]))
+    assert float(first) == pytest.approx(float(both) * 4 / 10)
+
+
+def _mean_rewards(cfg, nets, state, disc, ep, expert):
+    """Mean GAIL reward −log D_π over the batch's policy pairs and over the expert pairs."""
+    p = -gail.step_cost(learner.disc_logits(cfg, nets, state, disc, ep.obs, ep.env_action))
+    e = -gail.step_cost(learner.disc_logits(cfg, nets, state, disc, expert[0], expert[1]))
+    return (float(jnp.sum(jnp.where(ep.mask, p, 0)) / ep.mask.sum()),
+            float(jnp.sum(jnp.where(expert[2], e, 0)) / expert[2].sum()))
+
+
+def test_the_authors_term_raises_every_pairs_reward_where_eq_8_lowers_the_tails(
+        reacher, reacher_demos):
+    """Every trajectory in ν's tail (ν = −1e6): from one state and batch, a discriminator step
+    with the authors' term leaves a higher mean GAIL reward over policy and expert pairs than
+    one without it; eq. 8's exact term, which ascends the tail's cost, a lower one on the
+    policy's pairs."""
+    after = {}
+    for mode in ("none", "authors", "exact"):
+        cfg = dataclasses.replace(EPISODES, nu_init=-1e6, disc_cvar_grad=mode,
+                                  disc_lr=1e-4).resolved()  # small: the first-order effect
+        p = learner.make_phases(cfg, reacher, reacher_demos[0])
+        state = learner.init_state(cfg, reacher, jax.random.PRNGKey(3))
+        state, ep = p.rollout(state)
+        new, _, _, m = p.discriminator(state, ep)
+        expert = expert_data.flat(expert_data.subsample(reacher_demos[0], cfg.expert_subsample))
+        after[mode] = _mean_rewards(cfg, learner.make_nets(cfg, reacher), new, new.disc, ep, expert)
+        if mode != "none":
+            assert m["train/disc_cvar_term"] != 0.0
+    # Adam's first step moves each parameter by the step size along its gradient's sign, so
+    # what the authors' term must raise is its own objective, the two sides' mean reward
+    assert sum(after["authors"]) > sum(after["none"])
+    assert after["exact"][0] < after["none"][0]
+
+
+def test_nu_init_uniform_draws_from_the_seed_and_leaves_the_rest(reacher):
+    cfg = dataclasses.replace(EPISODES, nu_init="uniform")
+    zero = learner.init_state(EPISODES, reacher, jax.random.PRNGKey(0))
+    draws = [float(learner.init_state(cfg, reacher, jax.random.PRNGKey(s)).nu) for s in (0, 0, 1)]
+    assert all(0.0 <= d < 1.0 for d in draws) and draws[0] == draws[1] != draws[2]
+    a = learner.init_state(cfg, reacher, jax.random.PRNGKey(0))
+    same = jax.tree.map(lambda x, y: bool(jnp.all(x == y)), a.replace(nu=zero.nu), zero)
+    assert all(jax.tree.leaves(same))
+
+
+def test_variant_authors_sets_the_authors_choices_and_a_given_key_wins():
+    c = parse_overrides(["variant=authors"])
+    assert (c.nu_init, c.nu_scale_by_lambda, c.disc_cvar_grad) == ("uniform", True, "authors")
+    c = parse_overrides(["variant=authors", "nu_init=0.25", "disc_cvar_grad=none"])
+    assert (c.nu_init, c.nu_scale_by_lambda, c.disc_cvar_grad) == (0.25, True, "none")
+    c = parse_overrides(["variant=paper"], base=parse_overrides(["variant=authors"]))
+    assert (c.nu_init, c.nu_scale_by_lambda, c.disc_cvar_grad) == (0.0, False, "exact")
+    assert Config().variant == "paper" and parse_overrides([]).disc_cvar_grad == "exact"
+
+
+@pytest.mark.parametrize("nu, tail", [(1.0, 0.0), (-1e6, 1.0)])
+def test_metrics_say_whether_the_term_acts(reacher, reacher_demos, nu, tail):
+    cfg = dataclasses.replace(EPISODES, nu_init=nu).resolved()
+    step = jax.jit(learner.make_train_step(cfg, reacher, reacher_demos[0]))
+    _, m = step(learner.init_state(cfg, reacher, jax.random.PRNGKey(0)))
+    m = {k: float(v) for k, v in m.items()}
+    # the logged ν is after its step, ∂H_α/∂ν = 1 − (share in the tail)/(1 − α)
+    assert m["train/nu"] == pytest.approx(nu - cfg.nu_lr * (1 - tail / (1 - cfg.alpha)), rel=1e-6)
+    assert m["train/cvar_tail_frac"] == tail
+    assert m["train/cost_max"] <= 0.0 and np.isfinite(m["train/cost_max"])
+    if tail == 0.0:  # ν above every R ≤ 0: no weight, and H_α = ν
+        assert m["train/cvar_weight_mean"] == 0.0
+        assert m["train/disc_cvar_term"] == pytest.approx(-cfg.lambda_cvar * nu)
+    else:
+        assert m["train/cvar_weight_mean"] > 0.0
