@@ -2,7 +2,7 @@
 mean-action rollouts (mean, std, and VaR_0.9 / CVaR_0.9 of the trajectory cost −return), how
 long it trained (env steps, wall seconds, card, commit, command) and the reference it must reach.
 
-    python experiments/experts_report.py [envs=reacher,hopper,...] [episodes=50] [many=2048]
+    python rail_jax/experts_report.py [envs=reacher,hopper,...] [episodes=50] [many=2048]
         [seed=0] [out=experiments/results/experts.json]
 
 Whether an expert meets its reference is judged on `many` rollouts of each mode: from 50, the
@@ -51,14 +51,14 @@ REFERENCE = {
     "walker2d": {"return": 3472.0, "env_steps": 100_352_000, "of_env_steps": 100_000_000,
                  "best_return": 3646.8, "plateau_return": 3541.8,
                  "source": "rail_jax.expert (brax PPO, published settings), one run resumed over "
-                           "three commands on an H100 (experiments/experts/walker2d/): its final "
+                           "three commands on an H100 (rail_jax/experts/walker2d/): its final "
                            "evaluation at 100.4M steps, the stricter of it and the mean of its last "
                            "3 evaluations, from 89.3M on (3,542; the return was still rising "
                            "until then)"},
     "humanoid": {"return": 8464.4, "env_steps": 55_050_240, "of_env_steps": 50_000_000,
                  "best_return": 8470.5, "plateau_return": 8429.8,
                  "source": "rail_jax.expert (brax PPO, published settings), the full run in one "
-                           "command on an H100 (experiments/experts/humanoid/): its final "
+                           "command on an H100 (rail_jax/experts/humanoid/): its final "
                            "evaluation at 55.1M steps, the stricter of it and the mean of its last "
                            "3 evaluations, from 50.5M on (8,430; the return was still rising "
                            "until then)"},
@@ -101,7 +101,7 @@ def entry(env_name: str, episodes: int, many: int, seed: int) -> dict:
     return {**stats, "many": large, "training": training(expert_dir), "reference": ref,
             "meets_reference": None if ref is None else
             max(large[m]["mean_return"] for m in modes) >= ref["return"],
-            "evaluated": provenance.record("python experiments/experts_report.py")}
+            "evaluated": provenance.record("python rail_jax/experts_report.py")}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,7 +115,7 @@ class Args:
 
 def main(argv: list[str]) -> int:
     if wants_help(argv):
-        print(help_text("python experiments/experts_report.py", Args))
+        print(help_text("python rail_jax/experts_report.py", Args))
         return 0
     try:
         a = dataclasses.asdict(parse(Args, argv))

@@ -6,7 +6,7 @@
 Layout: obs_B_T_Do, a_B_T_Da, r_B_T, len_B (right-padded with zeros), plus `meta`, a JSON
 string (env, sizes, episode length, expert return mean and std, seed, mode, version).
 
-A shipped expert (experiments/experts/NAME/) holds its demonstrations as demos.npz, or, where
+A shipped expert (rail_jax/experts/NAME/) holds its demonstrations as demos.npz, or, where
 they would be too large for the repository, a recipe demos.json ({"n", "seed", "mode"}) from
 which they are sampled on first use into a cache outside the repository ($RAIL_JAX_CACHE, else
 $XDG_CACHE_HOME/rail_jax, else ~/.cache/rail_jax), keyed by the recipe and the expert's
@@ -33,7 +33,7 @@ from rail_jax.options import ConfigError, at_least, help_text, option, parse, wa
 from rail_jax.rundir import Signals, exit_code
 
 KEYS = ("obs_B_T_Do", "a_B_T_Da", "r_B_T", "len_B")
-SHIPPED = Path(__file__).resolve().parents[1] / "experiments" / "experts"
+SHIPPED = Path(__file__).resolve().parent / "experts"  # package data: an installed wheel has it
 
 
 class DemoError(ValueError):

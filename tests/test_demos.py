@@ -109,3 +109,24 @@ def test_every_shipped_recipe_can_regenerate_for_its_env(name):
     obs = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs[None]
     act, _, _ = agent.act_fn(False)(obs, jax.random.PRNGKey(1))
     assert act.shape == (1, env.action_size) and np.isfinite(act).all()
+
+
+def test_a_built_wheel_carries_every_shipped_expert_file(tmp_path):
+    """The experts are package data: an installed (not editable) rail_jax finds them."""
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    root, src = Path(__file__).parents[1], tmp_path / "src"
+    # from a copy: a build/ folder left in the checkout would carry files the config leaves out
+    shutil.copytree(root / "rail_jax", src / "rail_jax", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(root / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps",
+                    "--no-build-isolation", "-q", "-w", str(tmp_path)], check=True)
+    (wheel,) = tmp_path.glob("rail_jax-*.whl")
+    inside = set(zipfile.ZipFile(wheel).namelist())
+    shipped = {str(p.relative_to(root)) for p in demos.SHIPPED.rglob("*") if p.is_file()}
+    assert shipped and shipped <= inside, sorted(shipped - inside)[:5]
