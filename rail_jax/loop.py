@@ -1,6 +1,8 @@
 """The one host loop of training, for a single run and for a sweep's members alike: step,
 log, guard, checkpoint, stop on a signal. A single run is one directory and an unstacked state;
-a sweep is one directory a member and states stacked on a leading axis."""
+a sweep is one directory a member and states stacked on a leading axis (possibly padded past
+the directories' count, for an even split over devices: the padding is neither logged nor
+saved)."""
 
 from __future__ import annotations
 
@@ -35,7 +37,8 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
     end = cfg.iterations if end is None else min(end, cfg.iterations)
     t_call = time.time()
     t0 = t_call - max(rundir.resume_log(d / "metrics.jsonl", start) for d in dirs)
-    t_last, steps_last = t_call, np.asarray(jax.device_get(states.env_steps), np.float64)
+    steps_last = np.asarray(jax.device_get(states.env_steps), np.float64)
+    t_last, steps_last = t_call, steps_last[:len(dirs)] if stacked else steps_last
     mngrs = [checkpoint.manager(d) for d in dirs]  # after any restore: a manager caches its steps
     logs = [open(d / "metrics.jsonl", "a") for d in dirs]
     boards = [_board(d) for d in dirs] if cfg.tensorboard else []
@@ -55,6 +58,8 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
                 good = states
                 states, m = step(states)
                 m = {k: np.asarray(v, np.float64) for k, v in jax.device_get(m).items()}
+                if stacked:  # the members of dirs, less any padding of the device split
+                    m = {k: v[:len(dirs)] for k, v in m.items()}
                 now = time.time()
                 m["train/steps_per_s"] = (m["train/env_steps"] - steps_last) / max(now - t_last, 1e-9)
                 m["train/wall_s"] = np.full_like(m["train/env_steps"], now - t0)

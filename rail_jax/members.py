@@ -9,6 +9,8 @@ import itertools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from rail_jax import learner
 from rail_jax.config import Config
@@ -47,3 +49,21 @@ def member(states, i: int):
 
 def stack(states: list):
     return jax.tree.map(lambda *x: jnp.stack(x), *states)
+
+
+def spread(states, devices: int | None = None):
+    """Stacked states placed over `devices` local devices (None: all), members split along
+    the mesh's one axis; XLA partitions the vmapped step the same way, so each device steps
+    its own members and only the rollout's stop test (a psum over members) crosses devices.
+    A member count that does not divide evenly is padded with copies of the last member,
+    whose results are dropped. Returns (states, padding)."""
+    local = jax.local_devices()
+    n_dev = min(len(local) if devices is None else devices, len(local))
+    n = int(np.asarray(states.iteration).shape[0])
+    if n_dev <= 1:
+        return states, 0
+    pad = -n % n_dev
+    if pad:
+        states = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), states)
+    sharding = NamedSharding(Mesh(np.asarray(local[:n_dev]), (MEMBERS,)), PartitionSpec(MEMBERS))
+    return jax.device_put(states, sharding), pad

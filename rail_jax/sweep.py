@@ -26,7 +26,7 @@ import numpy as np
 
 from rail_jax import checkpoint, demos, envs, loop, options, provenance, rundir
 from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, to_dict
-from rail_jax.members import Member, grid, init_states, make_step, member, stack
+from rail_jax.members import Member, grid, init_states, make_step, member, spread, stack
 from rail_jax.options import at_least, option, wants_help
 from rail_jax.rundir import RunStopped, write_atomic
 
@@ -79,6 +79,11 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
                   f"{m['train/steps_per_s'].sum():>10,.0f} env steps/s | return {mean:9.2f}",
                   flush=True)
 
+    states, pad = spread(states, cfg.devices)
+    if pad and progress:
+        print(f"{len(ms)} members over {len(ms) + pad} slots on "
+              f"{min(cfg.devices or len(jax.local_devices()), len(jax.local_devices()))} "
+              f"devices: {pad} padding, dropped", flush=True)
     try:
         it = loop.train(cfg, dirs, states, jax.jit(make_step(cfg, env, expert)), stacked=True,
                         resumed=cfg.resume is not None, resume_command=f"python -m rail_jax.sweep "
