@@ -19,7 +19,7 @@ run: $(STAMP)
 	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 segment_steps=50 iterations=200 out=runs/reacher-gail
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 lint: $(STAMP)
 	$(BIN)/ruff check rail_jax tests experiments

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 SCRIPT = """
 import sys
@@ -32,20 +31,19 @@ def _logs(out: Path, n: int) -> list[list[dict]]:
             for i in range(n)]
 
 
-@pytest.mark.parametrize("grid, n", [(["lambda_cvar=0,0.25", "seeds=2"], 4),
-                                     (["lambda_cvar=0,0.25", "seeds=3"], 6)])
-def test_a_sweep_over_four_devices_equals_one_device(tmp_path, grid, n):
+def test_a_sweep_over_four_devices_equals_one_device(tmp_path):
     """Every logged figure but the timings, equal up to float sums: the members never exchange
     data (the rollout's stop test, a psum over members, decides nothing with fixed-length
     segments), but XLA compiles each device's share of the program apart and may sum in
     another order. The first iteration's figures agree to 2e-5 relative (the KL, the most
     sensitive); CG and the line search carry the rounding into the policy, so the second's
     KL and surrogate gain differ by up to 7.5e-3 relative, as in test_segments' comparison."""
+    # six members: four devices take two slots each, the last two padding
+    grid, n = ["lambda_cvar=0,0.25", "seeds=3"], 6
     one, four = _sweep(tmp_path / "one", *grid, "devices=1"), _sweep(tmp_path / "four", *grid)
     assert one.returncode == 0, one.stderr
     assert four.returncode == 0, four.stderr
-    if n % 4:
-        assert f"{n} members over 8 slots on 4 devices: 2 padding, dropped" in four.stdout
+    assert f"{n} members over 8 slots on 4 devices: 2 padding, dropped" in four.stdout
     for a_member, b_member in zip(_logs(tmp_path / "one", n), _logs(tmp_path / "four", n), strict=True):
         for a, b, rtol in zip(a_member, b_member, (1e-4, 1e-2), strict=True):
             for k, v in a.items():

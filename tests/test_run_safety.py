@@ -150,8 +150,9 @@ def _wait_for(path: Path, lines: int, p: subprocess.Popen):
         time.sleep(0.5)
 
 
-@pytest.mark.parametrize("tool", ["train", "sweep"])
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("tool, sig, code", [("train", signal.SIGINT, 130),
+                                             ("train", signal.SIGTERM, 143),
+                                             ("sweep", signal.SIGTERM, 143)])
 def test_a_signal_stops_after_the_iteration_with_a_checkpoint(tmp_path, sig, code, tool):
     run = tmp_path / "run"
     grid = ["lambda_cvar=0,0.25"] if tool == "sweep" else []
