@@ -29,11 +29,10 @@ class Task:
 
 
 # Table 1 of the paper: training iterations, expert trajectories, lambda_CVaR.
-# Solvers: the cheapest setting measured whose one-step velocity error against a near-converged
-# solver is at most 0.5 % (experiments/results/solver-cpu.json). Hopper 1/4 (0.35 %; on an H100
-# at 2048 envs 1.23 ms a step against the model's 13.95, experiments/results/hopper-solver-sim.json);
-# Walker2d and HalfCheetah 4/8, as accurate as their models' 4/50 (1/4 errs by 11 % and 3.4 %)
-# and 1.5x and 2.3x faster on CPU; Humanoid keeps brax's 1/4.
+# Solvers (iterations, line-search iterations): the cheapest setting whose one-step velocity
+# error against a near-converged solve is at most 0.5 % (experiments/results/solver-cpu.json and
+# hopper-solver-sim.json; docs/gpu.md): Hopper 1/4, Walker2d and HalfCheetah 4/8 (1/4 errs too
+# much there); Humanoid keeps brax's 1/4.
 TASKS: dict[str, Task] = {
     # Reacher: 1,000 envs of one whole 50-step episode each
     "reacher": Task("reacher", 50, 200, 18, 0.25, falls=False, num_envs=1000),
@@ -72,9 +71,7 @@ def make(name: str):
 @functools.cache
 def observation_size(env) -> int:
     """env.observation_size, from the shapes alone. brax's property resets the env eagerly on
-    every read, and on the CPU each such reset keeps about 190 memory mappings for good:
-    evaluating a sweep's 120 checkpoints passed Linux's limit of 65,530 and LLVM then failed
-    with "Cannot allocate memory". Kept per env: each trace of the MJX reset takes about 1.3 s,
-    and restoring a checkpoint needs two, so loading the 240 checkpoints a forty-seed sweep
-    evaluates spent over ten minutes on an H200 before its first rollout."""
+    every read, and on the CPU each such reset keeps its memory mappings for good, so the many
+    reads of an evaluation of many checkpoints exhaust the process's mapping limit; and a trace
+    of the MJX reset is slow, so the size is kept per env."""
     return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]

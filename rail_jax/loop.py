@@ -45,8 +45,8 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
     saved = start if resumed else None  # the newest iteration checkpointed
 
     def save(i, s):
-        # one transfer of the whole state, not one per member and leaf: 80 Hopper members'
-        # saves took 17-26 s on an H200, and on this CPU 6.5 s against 4.1 s from the host
+        # one transfer of the whole state, not one per member and leaf: a large sweep's many
+        # small device-to-host copies cost more than its saves
         host = jax.device_get(s)
         for k, mngr in enumerate(mngrs):
             checkpoint.save(mngr, i, member(host, k) if stacked else host)

@@ -105,9 +105,9 @@ _ROLLOUTS: dict = {}
 def _rollout_fn(agent: Agent, n: int, deterministic: bool, returns_only: bool = False,
                 members: int = 0):
     """rollout(params, key) for the agent's arch, compiled once per (arch, n, mode, members) and
-    kept: evaluating the members of a sweep and their expert, each twice, otherwise compiled a
-    1,000-step MJX rollout fourteen times (over 400 s for Hopper on an H100). With members > 0
-    it takes that many agents' params and keys, stacked, and rolls them out side by side."""
+    kept: an evaluation of a sweep's members and their expert would otherwise compile the same
+    long MJX rollout again for each agent. With members > 0 it takes that many agents' params
+    and keys, stacked, and rolls them out side by side."""
     spec = (agent.arch, n, deterministic, returns_only, members)
     if spec not in _ROLLOUTS:
         length = envs.task(agent.env_name).episode_length

@@ -101,9 +101,9 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
 
 def _restore(states, dirs: list[Path]):
     """Every member's checkpoint of the last iteration that all of them hold, stacked. A
-    command killed while it saved leaves some members one checkpoint ahead (on an H200, 54 of
-    80 Hopper members lacked the last one); those newer ones are deleted, since the resumed
-    run trains those iterations again and would save them anew."""
+    command killed while it saved leaves some members one checkpoint ahead; those newer ones
+    are deleted, since the resumed run trains those iterations again and would save them
+    anew."""
     held = [checkpoint.steps(d) for d in dirs]
     if not all(held):
         raise ConfigError(f"resume: {dirs[[bool(h) for h in held].index(False)]} holds no checkpoint")
@@ -126,12 +126,12 @@ def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
                          return_mean=float(ret.mean()), return_std=float(ret.std()),
                          cvar_mean=float(cv.mean()), cvar_std=float(cv.std())))
     summary = {"members": [dataclasses.asdict(m) for m in ms], "rows": rows}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2))
     lines = ["| λ_CVaR | α | seeds | final mean return | final CVaR_α of true cost |",
              "| --- | --- | --- | --- | --- |"]
     lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {len(r['seeds'])} | {r['return_mean']:.2f} ± "
               f"{r['return_std']:.2f} | {r['cvar_mean']:.2f} ± {r['cvar_std']:.2f} |" for r in rows]
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    write_atomic(out / "summary.md", "\n".join(lines) + "\n")
     _plot(out / "summary.png", rows)
     return summary
 
