@@ -45,8 +45,8 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
     saved = start if resumed else None  # the newest iteration checkpointed
 
     def save(i, s):
-        # one transfer of the whole state, not one per member and leaf: a large sweep's many
-        # small device-to-host copies cost more than its saves
+        # one transfer of the whole state: one per member and leaf is slower, for a large
+        # sweep by many seconds a checkpoint
         host = jax.device_get(s)
         for k, mngr in enumerate(mngrs):
             checkpoint.save(mngr, i, member(host, k) if stacked else host)
