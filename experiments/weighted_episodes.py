@@ -43,7 +43,8 @@ def episode_table(run_dir: Path, n: int, key: jax.Array) -> dict:
     @jax.jit
     def score(k):
         ep = rollout(env, learner.make_act_fn(nets, state), k, n, horizon, True)
-        c = gail.step_cost(learner.disc_logits(cfg, nets, state, state.disc, ep.obs, ep.env_action))
+        c = gail.step_cost(learner.disc_logits(cfg, nets, state, state.disc, ep.obs,
+                                                learner.disc_action(cfg, ep)))
         r = cvar.discounted_cost(c, ep.mask, cfg.gamma)
         w = cvar.policy_weights(r, state.nu, state.hp.alpha, state.hp.lambda_cvar)
         length = ep.lengths

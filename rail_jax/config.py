@@ -83,6 +83,13 @@ class Config:
         "param", "param: a state-independent log-std vector, as the authors' code "
         "(openai/imitation's GaussianPolicy) has; network: the 2·Da outputs the paper's §4 "
         "describes", choices=("network", "param"))
+    action_squash: str = option(
+        "clip", "how the policy's Gaussian sample a reaches the env's box [-1, 1]: clip: the "
+        "env and the discriminator get a clipped to the box; tanh: the env gets tanh(a) and the "
+        "discriminator sees a, the demonstrations' actions mapped back by atanh, so that "
+        "imitator and expert share one unbounded action space, as openai/imitation's do (our "
+        "experts are brax PPO's tanh-squashed Gaussians; docs/imitation.md)",
+        choices=("clip", "tanh"))
     policy_ent_coef: float = option(0.0, "entropy bonus of the policy step", check=at_least(0))
     hidden: int = option(100, "width of both hidden layers of every network", check=POSITIVE)
     disc_lr: float = option(0.01, "the discriminator's Adam step size", check=above(0))
@@ -167,7 +174,8 @@ def to_dict(cfg: Config) -> dict:
 # What a run directory's config.json written before a key existed meant by its absence: the
 # behaviour of the code then, not today's default (every earlier run sampled whole episodes).
 _BEFORE_KEY = {"sampler": "episodes", "segment_steps": None, "expert_subsample": 1,
-               "obs_norm": "online", "disc_input_norm": False, "min_total_sa": 0}
+               "obs_norm": "online", "disc_input_norm": False, "min_total_sa": 0,
+               "action_squash": "clip"}
 
 
 def from_dict(d: dict) -> Config:

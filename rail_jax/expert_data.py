@@ -30,6 +30,20 @@ def subsample(demos, every: int, seed: int = 0):
                        jnp.asarray(valid.sum(1).astype(length.dtype)))
 
 
+# tanh(u) of float32 rounds to ±1 for |u| > 9; atanh of the clamped value keeps such a pair finite
+_TANH_EDGE = 1.0 - 1e-6
+
+
+def unsquash(demos, squash: str):
+    """The demonstrations' actions in the imitator's action space (Config.action_squash): under
+    tanh, atanh of the env actions, which undoes the squash of brax PPO's tanh-Gaussian experts
+    (the Gaussian samples up to float rounding); under clip, as they are."""
+    if squash == "clip":
+        return demos
+    act = jnp.arctanh(jnp.clip(jnp.asarray(demos.act), -_TANH_EDGE, _TANH_EDGE))
+    return demos._replace(act=act)
+
+
 def flat(demos):
     """The demonstrations as one batch of pairs: obs [N·T, Do], act [N·T, Da], valid [N·T]."""
     n, t = demos.obs.shape[:2]

@@ -27,6 +27,7 @@ from jax.flatten_util import ravel_pytree
 from rail_jax import advantages, chunks, cvar, envs, expert_data, gail, metrics, networks, trpo
 from rail_jax.config import Config
 from rail_jax.rollout import (
+    SQUASH,
     Episodes,
     init_segments,
     quota_horizon,
@@ -64,6 +65,12 @@ def make_nets(cfg: Config, env) -> Nets:
 def disc_logits(cfg: Config, nets: Nets, state: TrainState, params, obs, act):
     """D's logits of pairs, standardized as cfg.disc_input_norm says."""
     return nets.disc.apply(state.disc_norm if cfg.disc_input_norm else state.norm, params, obs, act)
+
+
+def disc_action(cfg: Config, ep: Episodes) -> jax.Array:
+    """The policy's actions as D sees them: in the space the demonstrations' actions are
+    mapped to (expert_data.unsquash), the Gaussian sample itself under tanh."""
+    return ep.action if cfg.action_squash == "tanh" else ep.env_action
 
 
 def _optimizers(cfg: Config):
@@ -134,7 +141,8 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
                     sum_by_episode(c, episode, ep.mask.size))
 
         policy, costs, cost_sums = chunks.chunked_sum(
-            slice_sums, (ep.obs, ep.env_action, ep.mask, discount, ep.episode), n_chunks, live)
+            slice_sums, (ep.obs, disc_action(cfg, ep), ep.mask, discount, ep.episode), n_chunks,
+            live)
         e_logits = disc_logits(cfg, nets, state, params, e_obs, e_act)
         loss, acc = gail.loss_from_sums(policy, gail.side_sums(e_logits, e_mask, False),
                                         cfg.disc_ent_coef)
@@ -242,7 +250,7 @@ def _first_nu(cfg, nets, state, ep: Episodes):
     """ν₀ = VaR_α of the first batch's trajectory costs R, the minimizer of H_α on that sample
     (nu_init=None). Not the default: with lr 0.01, ν then trails a quantile that moves far faster
     than it can, and RAIL stops learning (README, Status)."""
-    logits = disc_logits(cfg, nets, state, state.disc, ep.obs, ep.env_action)
+    logits = disc_logits(cfg, nets, state, state.disc, ep.obs, disc_action(cfg, ep))
     valid = ep.valid_episodes()
     var = metrics.var_cvar(trajectory_costs(cfg, ep, gail.step_cost(logits)), state.hp.alpha,
                            valid)[0]
@@ -293,10 +301,13 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
 
     def live(ep: Episodes):
         return chunks.live(ep.mask, n_chunks, axis_name)
+    squash = SQUASH[cfg.action_squash]
     imitate = cfg.reward == "gail"
     if imitate and demos is None:
         raise ValueError("reward='gail' needs expert demonstrations")
-    expert = expert_data.flat(expert_data.subsample(demos, cfg.expert_subsample)) if imitate else None
+    expert = (expert_data.flat(expert_data.unsquash(
+        expert_data.subsample(demos, cfg.expert_subsample), cfg.action_squash))
+        if imitate else None)
     with_cvar = with_cvar and imitate
     # reward=env (training an expert) has no demonstrations: its statistics are the policy's own
     expert_norm = cfg.obs_norm == "expert" and imitate
@@ -311,12 +322,14 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         key, k_roll = jax.random.split(state.key)
         act = make_act_fn(nets, state)
         if segments:
-            ep, carry = rollout_segment(env, act, k_roll, state.sampler, cfg.segment_steps, length)
+            ep, carry = rollout_segment(env, act, k_roll, state.sampler, cfg.segment_steps, length,
+                                        squash)
             state = state.replace(sampler=carry)
         elif quota:
-            ep = rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name)
+            ep = rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name, squash)
         else:
-            ep = rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early, axis_name)
+            ep = rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early, axis_name,
+                         squash)
         state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
@@ -332,8 +345,9 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             # policy and expert pairs before D's steps
             norm = jax.tree.map(lambda a, b: jnp.where(state.iteration == 0, a, b), pair_stats,
                                 state.disc_norm)
-            norm = running_statistics.update(norm, jnp.concatenate([ep.obs, ep.env_action], -1),
-                                             weights=ep.mask.astype(jnp.float32))
+            norm = running_statistics.update(
+                norm, jnp.concatenate([ep.obs, disc_action(cfg, ep)], -1),
+                weights=ep.mask.astype(jnp.float32))
             norm = running_statistics.update(norm, jnp.concatenate(expert[:2], -1),
                                              weights=expert[2].astype(jnp.float32))
             state = state.replace(disc_norm=norm)
@@ -341,7 +355,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
             cfg, nets, state, ep, expert, with_cvar, n_chunks, live(ep))
         if with_cvar:  # the CVaR term's share of D's loss at its first step this iteration
             m["train/disc_cvar_term"] = term
-        logits = disc_logits(cfg, nets, state, disc, ep.obs, ep.env_action)
+        logits = disc_logits(cfg, nets, state, disc, ep.obs, disc_action(cfg, ep))
         step_cost = jnp.where(ep.mask, gail.step_cost(logits), 0.0)
         return state.replace(disc=disc, disc_opt=disc_opt), step_cost, -step_cost, m
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from rail_jax import checkpoint, envs, learner
 from rail_jax.config import Config, ConfigError, from_dict
-from rail_jax.rollout import rollout
+from rail_jax.rollout import SQUASH, rollout
 
 
 class Agent(NamedTuple):
@@ -38,7 +38,7 @@ class Agent(NamedTuple):
 def of_state(cfg: Config, env, state) -> Agent:
     nets = learner.make_nets(cfg, env)
     return Agent(cfg.env, env, state, lambda st, det: learner.make_act_fn(nets, st, det), cfg,
-                 ("rail_jax", cfg.env, cfg.hidden, cfg.policy_std))
+                 ("rail_jax", cfg.env, cfg.hidden, cfg.policy_std, cfg.action_squash))
 
 
 def _brax_ppo(run_dir: Path, meta: dict, key: str = "expert") -> Agent:
@@ -112,12 +112,15 @@ def _rollout_fn(agent: Agent, n: int, deterministic: bool, returns_only: bool = 
     if spec not in _ROLLOUTS:
         length = envs.task(agent.env_name).episode_length
         env, act = agent.env, agent.act
+        # a brax expert's actions are tanh-squashed already: clipping leaves them as they are
+        squash = SQUASH[agent.config.action_squash if agent.config else "clip"]
         # one stop test for all members: a per-member one would make vmap select between old
         # and new copies of the whole loop state every step
         axis = "members" if members else None
 
         def run(params, key):
-            ep = rollout(env, act(params, deterministic), key, n, length, True, axis_name=axis)
+            ep = rollout(env, act(params, deterministic), key, n, length, True, axis_name=axis,
+                         squash=squash)
             return ep.returns if returns_only else ep
 
         _ROLLOUTS[spec] = jax.jit(jax.vmap(run, axis_name=axis) if members else run)

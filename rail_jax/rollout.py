@@ -15,13 +15,22 @@ import jax
 import jax.numpy as jnp
 
 
+def clip_to_box(action: jax.Array) -> jax.Array:
+    """The env's action box [-1, 1]: an action already inside it passes unchanged."""
+    return jnp.clip(action, -1.0, 1.0)
+
+
+# How a policy's Gaussian sample reaches the env's box (Config.action_squash).
+SQUASH: dict[str, Callable] = {"clip": clip_to_box, "tanh": jnp.tanh}
+
+
 class Episodes(NamedTuple):
     """Time-major [T, B, ...] batch of steps: one episode per env (column) cut at T steps, or,
     with `episode` set (`rollout_quota`), whole episodes back to back in each column."""
 
     obs: jax.Array  # s_t, zeroed where mask is False
-    action: jax.Array  # the Gaussian sample a_t (unclipped), for log-probabilities
-    env_action: jax.Array  # a_t clipped to the action box: what the env and D see
+    action: jax.Array  # the Gaussian sample a_t, for log-probabilities
+    env_action: jax.Array  # squash(a_t), in the action box: what the env gets
     mean: jax.Array  # the behaviour policy's mean at s_t, for the KL
     log_std: jax.Array
     reward: jax.Array  # true env reward
@@ -78,12 +87,14 @@ def sum_by_episode(x, episode, num: int):
 
 
 def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
-            stop_early: bool = False, axis_name: str | None = None) -> Episodes:
+            stop_early: bool = False, axis_name: str | None = None,
+            squash: Callable = clip_to_box) -> Episodes:
     """Runs `num_envs` episodes of at most `length` steps.
 
-    act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch.
-    Envs keep stepping after they terminate (brax has no per-env stop), and those steps are
-    masked out; their observations are zeroed so that nothing downstream sees a diverged state.
+    act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch;
+    the env gets squash(action). Envs keep stepping after they terminate (brax has no per-env
+    stop), and those steps are masked out; their observations are zeroed so that nothing
+    downstream sees a diverged state.
     stop_early=True stops stepping once every episode has ended (a lax.while_loop writing into
     preallocated buffers; the steps it skips are masked anyway), which early in training, when
     episodes last tens of steps, saves most of the simulation. Both give the same valid steps.
@@ -100,7 +111,7 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
         state, alive = carry
         obs = jnp.where(alive[:, None], state.obs, 0.0)
         action, mean, log_std = act_fn(obs, k)
-        env_action = jnp.clip(action, -1.0, 1.0)
+        env_action = squash(action)
         state = jax.vmap(env.step)(state, env_action)
         done = state.done > 0
         out = (obs, action, env_action, mean, log_std, jnp.where(alive, state.reward, 0.0),
@@ -139,7 +150,7 @@ def quota_horizon(length: int, quota: int) -> int:
 
 
 def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int, quota: int,
-                  axis_name: str | None = None) -> Episodes:
+                  axis_name: str | None = None, squash: Callable = clip_to_box) -> Episodes:
     """Episodes of at most `length` steps back to back in each of `num_envs` envs: an env starts
     another while it has taken fewer than `quota` steps, and every episode started runs to its
     end. So the batch holds at least num_envs·quota state-action pairs of whole episodes, as
@@ -167,7 +178,7 @@ def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: 
         state, alive, t_ep, slot, taken, n_cut, cut_obs = carry
         obs = jnp.where(alive[:, None], state.obs, 0.0)
         action, mean, log_std = act_fn(obs, k)
-        env_action = jnp.clip(action, -1.0, 1.0)
+        env_action = squash(action)
         state = jax.vmap(env.step)(state, env_action)
         done = alive & (state.done > 0)
         end = done | (alive & (t_ep == length - 1))
@@ -226,7 +237,7 @@ def init_segments(env, num_envs: int) -> SegmentCarry:
 
 
 def rollout_segment(env, act_fn: Callable, key: jax.Array, carry: SegmentCarry, steps: int,
-                    length: int) -> tuple[Episodes, SegmentCarry]:
+                    length: int, squash: Callable = clip_to_box) -> tuple[Episodes, SegmentCarry]:
     """`steps` steps of every env, from where the last segment left it; an env whose episode
     ends (terminated by the env, or at `length` steps) starts another at its next step.
 
@@ -257,7 +268,7 @@ def rollout_segment(env, act_fn: Callable, key: jax.Array, carry: SegmentCarry, 
         t_ep = jnp.where(first, 0, t_ep)
         obs = state.obs
         action, mean, log_std = act_fn(obs, k)
-        env_action = jnp.clip(action, -1.0, 1.0)
+        env_action = squash(action)
         # the carry keeps its own (strong) types: brax's step returns some weak-typed leaves
         nxt = jax.tree.map(lambda n, o: n.astype(o.dtype), jax.vmap(env.step)(state, env_action),
                            state)

@@ -48,7 +48,8 @@ def test_segments_weigh_only_the_trajectories_that_ended():
 
 def _mean_rewards(cfg, nets, state, disc, ep, expert):
     """Mean GAIL reward −log D_π over the batch's policy pairs and over the expert pairs."""
-    p = -gail.step_cost(learner.disc_logits(cfg, nets, state, disc, ep.obs, ep.env_action))
+    p = -gail.step_cost(learner.disc_logits(cfg, nets, state, disc, ep.obs,
+                                                   learner.disc_action(cfg, ep)))
     e = -gail.step_cost(learner.disc_logits(cfg, nets, state, disc, expert[0], expert[1]))
     return (float(jnp.sum(jnp.where(ep.mask, p, 0)) / ep.mask.sum()),
             float(jnp.sum(jnp.where(expert[2], e, 0)) / expert[2].sum()))

@@ -38,6 +38,20 @@ def test_subsample_picks_the_pairs_openai_imitation_picks():
     assert expert_data.subsample(d, 1) is d
 
 
+def test_unsquash_inverts_the_experts_tanh_and_keeps_the_box_edges_finite():
+    rng = np.random.default_rng(2)
+    u = rng.normal(0.0, 1.5, size=(3, 7, 2)).astype(np.float32)
+    act = np.tanh(u)
+    act[0, 0] = [1.0, -1.0]  # tanh of float32 rounds to ±1 past |u| ≈ 9
+    d = learner.Demos(jnp.zeros((3, 7, 4)), jnp.asarray(act), jnp.array([7, 5, 2]))
+    back = np.asarray(expert_data.unsquash(d, "tanh").act)
+    np.testing.assert_allclose(back.reshape(-1)[2:], u.reshape(-1)[2:], rtol=2e-3, atol=2e-4)
+    edge = np.arctanh(np.float32(1 - 1e-6))
+    np.testing.assert_allclose(back[0, 0], [edge, -edge], rtol=1e-6)
+    assert np.all(np.isfinite(back))
+    assert expert_data.unsquash(d, "clip") is d
+
+
 def test_statistics_are_the_valid_rows_mean_and_std():
     rng = np.random.default_rng(1)
     x = rng.normal(3.0, 2.0, size=(50, 4)).astype(np.float32)
@@ -49,8 +63,9 @@ def test_statistics_are_the_valid_rows_mean_and_std():
 
 def test_the_normalizers_start_from_the_expert_data(reacher, reacher_demos):
     d = reacher_demos[0]
-    cfg = Config(env="reacher", num_envs=4, segment_steps=10, value_steps=1)
-    e_obs, e_act, valid = (np.asarray(x) for x in expert_data.flat(expert_data.subsample(d, 20)))
+    cfg = Config(env="reacher", num_envs=4, segment_steps=10, value_steps=1, action_squash="tanh")
+    e_obs, e_act, valid = (np.asarray(x) for x in expert_data.flat(
+        expert_data.unsquash(expert_data.subsample(d, 20), cfg.action_squash)))
     step = jax.jit(learner.make_train_step(cfg, reacher, d))
     s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(0))
     s1, _ = step(s0)
@@ -76,4 +91,4 @@ def _first_batch(cfg, env, d, s0):
     p = learner.make_phases(cfg, env, d)
     _, ep = jax.jit(p.rollout)(s0)
     flat = lambda x: np.asarray(x).reshape(-1, x.shape[-1])  # noqa: E731
-    return flat(ep.obs), flat(ep.env_action)
+    return flat(ep.obs), flat(learner.disc_action(cfg, ep))

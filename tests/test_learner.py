@@ -76,7 +76,20 @@ def test_rollout_masks_after_termination(hopper):
     assert np.all(np.asarray(ep.obs)[~mask] == 0)
     assert np.all(np.asarray(ep.reward)[~mask] == 0)
     np.testing.assert_allclose(ep.returns, np.where(mask, ep.reward, 0).sum(0), rtol=1e-6)
-    assert np.all(np.abs(np.asarray(ep.env_action)) <= 1.0)
+    np.testing.assert_array_equal(ep.env_action, np.clip(ep.action, -1.0, 1.0))
+
+
+def test_the_tanh_squash_feeds_the_env_tanh_of_the_sample_and_d_the_sample(hopper):
+    def act(obs, key):
+        a = 3.0 * jax.random.normal(key, (obs.shape[0], hopper.action_size))
+        return a, a, jnp.zeros_like(a)
+
+    ep = jax.jit(lambda k: rollout(hopper, act, k, 8, 30, squash=jnp.tanh))(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(ep.env_action, np.tanh(np.asarray(ep.action)), rtol=1e-6)
+    assert np.abs(np.asarray(ep.action)).max() > 1.0
+    tanh, clip = Config(env="hopper", action_squash="tanh"), Config(env="hopper")
+    assert learner.disc_action(tanh, ep) is ep.action
+    assert learner.disc_action(clip, ep) is ep.env_action
 
 
 def test_disc_cvar_none_leaves_the_discriminator_to_gail(reacher, reacher_demos):

@@ -244,14 +244,15 @@ def test_segment_train_step_compiles_once(reacher, reacher_demos):
 
 def test_a_run_directory_from_before_the_samplers_reads_as_it_ran():
     """config.json of an earlier run lacks the keys added since; they mean what runs did then
-    (whole episodes, one an env, every demonstration pair, online statistics)."""
+    (whole episodes, one an env, every demonstration pair, online statistics, clipped actions)."""
     from rail_jax.config import from_dict, to_dict
 
     old = to_dict(Config(env="reacher").resolved())
     for key in ("sampler", "segment_steps", "expert_subsample", "obs_norm", "disc_input_norm",
-                "min_total_sa"):
+                "min_total_sa", "action_squash"):
         old.pop(key)
     cfg = from_dict(old)
     assert (cfg.sampler, cfg.min_total_sa, cfg.expert_subsample, cfg.obs_norm,
-            cfg.disc_input_norm) == ("episodes", 0, 1, "online", False)
-    assert from_dict(to_dict(Config(env="reacher"))).sampler == "segments"
+            cfg.disc_input_norm, cfg.action_squash) == ("episodes", 0, 1, "online", False, "clip")
+    new = from_dict(to_dict(Config(env="reacher", action_squash="tanh")))
+    assert (new.sampler, new.action_squash) == ("segments", "tanh")
