@@ -19,16 +19,13 @@ and with two or more seeds `across_seeds` gives the per-seed GR's mean and t-int
 With `last=K` each imitator's episodes come from its last K checkpoints (the episodes split
 evenly, the latest taking any remainder first): a seed's GR then describes where its training
 levelled off rather than one checkpoint, whose own GR moves by tens of points between
-checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500). Those K checkpoints
-are the evaluation window (`window`): a command that may stop itself (max_seconds or until)
-stops at the window's first iteration if it starts before it, and inside the window `until`
-may stop only at one of its checkpoints (`window_until` says why).
+checkpoints (Reacher, 10 seeds: ±40 between iterations 1,000 and 1,500). They are the K latest
+checkpoints a member holds: a command stopped by max_seconds or until among them leaves its own
+checkpoint there, which the evaluation then pools too.
 The returns are kept in work/eval-cache as they are computed (`cached`), so an evaluation
 that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
 out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3). `evaluate=false`
-trains to `iterations` and stops there: a device call that trains a large batch's window has no
-time left to evaluate it, and its checkpoints leave as an evaluation pack (experiments/eval_pack.py)
-for the next call.
+trains to `iterations` and stops there; the same command without it then evaluates.
 """
 
 from __future__ import annotations
@@ -66,56 +63,13 @@ class Args:
     evaluate: bool = option(True, "evaluate once trained")
 
 
-def window(iterations: int, every: int, last: int) -> list[int]:
-    """The iterations of the checkpoints a `last=K` evaluation pools when no command stopped
-    among them: `iterations` and the K − 1 multiples of `every` before it."""
-    return sorted([iterations, *range(every * ((iterations - 1) // every), 0, -every)][:last])
-
-
-def window_until(start: int, held: list[int], win: list[int], iterations: int,
-                 until: int | None, max_seconds: float | None) -> int | None:
-    """The `until` to train with, so that the evaluation pools the window's checkpoints: a
-    stop inside the window leaves a checkpoint of its own among the last K (orbax keeps three
-    a member, and a device call packs only the latest), so a command that may stop itself
-    (max_seconds or until) and starts before the window stops at its first iteration, and
-    inside the window `until` may stop only at one of its checkpoints (HalfCheetah's window
-    of 50 iterations does not fit one device call). A work directory already inside the
-    window must hold only window checkpoints there: all of them up to its latest, or, where it
-    holds none before the window, the latest few (the earlier ones travel in an evaluation
-    pack, as a device call returns only a member's latest checkpoint)."""
-    if len(win) < 2 or start >= iterations:
-        return until
-    first = win[0]
-    if start < first:
-        stops = until is not None or max_seconds is not None
-        return (first if until is None else min(until, first)) if stops else until
-    inside = [s for s in held if s >= first]
-    need = [s for s in win if s <= start]
-    packed = len(inside) == len(held) and inside == need[len(need) - len(inside):]
-    if inside != need and not packed:
-        raise ConfigError(f"the work directory holds checkpoints {inside} of the evaluation window "
-                          f"{win}; it needs {need}: go on from a copy "
-                          f"at iteration {first}")
-    if until is not None and until < iterations and until not in win:
-        raise ConfigError(f"until={until} stops inside the evaluation window {win} between its "
-                          f"checkpoints")
-    return until
-
-
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
-          command: str, until: int | None = None, last: int = 1):
+          command: str, until: int | None = None):
     if (work / "sweep.json").is_file():
         cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
         cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
-    if last > 1:
-        held = checkpoint.steps(work / "member-00") if (work / "member-00").is_dir() else []
-        win = window(cfg.iterations, cfg.checkpoint_every, last)
-        asked, until = until, window_until(held[-1] if held else 0, held, win, cfg.iterations,
-                                           until, max_seconds)
-        if until != asked:
-            print(f"stops at iteration {until}, where the evaluation window {win} opens")
     done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
                      until=until) is not None
     return cfg, ms, done
@@ -369,7 +323,7 @@ def main(argv: list[str]) -> int:
     out = Path(a.out or f"experiments/results/{env}")
     out.mkdir(parents=True, exist_ok=True)
     command = "python experiments/reproduce.py " + " ".join(argv)
-    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until, n_last)
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "

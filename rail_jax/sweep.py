@@ -30,9 +30,6 @@ from rail_jax.members import Member, grid, init_states, make_step, member, sprea
 from rail_jax.options import at_least, option, wants_help
 from rail_jax.rundir import RunStopped, write_atomic
 
-# marks a work directory whose checkpoints hold only what rollouts read (experiments/eval_pack.py)
-EVAL_ONLY = "eval-only.json"
-
 
 def run(cfg: Config, ms: list[Member], expert=None, progress=True,
         max_seconds: float | None = None, command: str | None = None,
@@ -52,10 +49,6 @@ def run(cfg: Config, ms: list[Member], expert=None, progress=True,
     if cfg.resume is not None:
         states = _restore(states, dirs)
     start = int(states.iteration[0])
-    end = cfg.iterations if until is None else min(until, cfg.iterations)
-    if start < end and (out / EVAL_ONLY).is_file():
-        raise ConfigError(f"{out} is an evaluation pack (its discriminators and critics are "
-                          f"zeroed); train from the work directory it was packed from")
     if cfg.resume is None and cfg.overwrite and out.is_dir():
         shutil.rmtree(out)
     for d, m in zip(dirs, ms, strict=True):
@@ -109,8 +102,8 @@ def _restore(states, dirs: list[Path]):
         raise ConfigError(f"resume: {dirs[[bool(h) for h in held].index(False)]} holds no checkpoint")
     common = set.intersection(*map(set, held))
     if not common:
-        raise ConfigError(f"resume: no iteration is checkpointed in every member of {dirs[0].parent}; "
-                          "experiments/catch_up.py trains the lagging ones to the others'")
+        raise ConfigError(f"resume: no iteration is checkpointed in every member of "
+                          f"{dirs[0].parent}; start it anew with overwrite=true")
     step = max(common)
     for d in dirs:
         checkpoint.delete_after(d, step)

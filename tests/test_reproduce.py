@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from experiment_scripts import load
 
-from rail_jax import checkpoint, policies, sweep
+from rail_jax import policies, sweep
 from rail_jax.config import ConfigError
 from rail_jax.demos import SHIPPED
 
@@ -154,55 +154,6 @@ def test_tail_cut_is_two_sigma_unless_nothing_lies_beyond():
     cut, title = reproduce.tail_cut(walker)
     assert cut == pytest.approx(np.quantile(walker, 0.99)) and title.startswith("worst 1 %")
     assert (walker >= cut).sum() == 100
-
-
-def test_window_is_the_last_checkpoints_of_an_uninterrupted_run():
-    assert reproduce.window(500, 25, 3) == [450, 475, 500]
-    assert reproduce.window(1000, 50, 3) == [900, 950, 1000]
-    assert reproduce.window(510, 25, 3) == [475, 500, 510]  # the last save is at `iterations`
-    assert reproduce.window(2, 25, 3) == [2]
-
-
-@pytest.mark.parametrize("start, held, until, max_seconds, want", [
-    (428, [428], None, 400.0, 450),  # a call that may stop itself stops where the window opens
-    (428, [428], 440, None, 440),
-    (428, [428], 499, None, 450),
-    (428, [428], None, None, None),  # one that cannot stop trains through the window
-    (450, [400, 425, 450], None, 400.0, None),
-    (475, [450, 475], None, 400.0, None),
-    (500, [450, 475, 500], None, None, None),  # trained: evaluation only
-    (450, [450], 475, None, 475),  # a window too long for one call stops at its checkpoint
-    (475, [475], None, 400.0, None),  # the parts at 475; 450 travels in a pack
-])
-def test_window_until_stops_only_at_the_window_checkpoints(start, held, until, max_seconds, want):
-    win = reproduce.window(500, 25, 3)
-    assert reproduce.window_until(start, held, win, 500, until, max_seconds) == want
-
-
-@pytest.mark.parametrize("start, held, until, match", [
-    (490, [490], None, r"holds checkpoints \[490\].*needs \[450, 475\]"),  # 450 and 475 not carried
-    (490, [450, 475, 490], None, r"needs \[450, 475\]"),  # a stop's own checkpoint among them
-    (450, [450], 480, "until=480 stops inside .* between its checkpoints"),
-    (475, [425, 475], None, r"holds checkpoints \[475\].*needs \[450, 475\]"),  # 425 would pool
-])
-def test_window_until_refuses_what_would_evaluate_other_checkpoints(start, held, until, match):
-    with pytest.raises(ConfigError, match=match):
-        reproduce.window_until(start, held, reproduce.window(500, 25, 3), 500, until, 60.0)
-
-
-def test_train_reads_the_window_from_the_run(tmp_path, monkeypatch):
-    work = tmp_path / "work"
-    with checkpoint.manager(work / "member-00") as mngr:
-        checkpoint.save(mngr, 5, {"x": np.zeros(1)})
-    asked = []
-    monkeypatch.setattr(reproduce.sweep, "run", lambda *a, **kw: asked.append(kw["until"]))
-    argv = ["env=reacher", "num_envs=4", "segment_steps=50", "iterations=8", "checkpoint_every=2"]
-    for last in (1, 2):
-        reproduce.train(argv, "reacher", 1, work, 10.0, "test", None, last)
-    assert asked == [None, 6]  # last=2: the window is [6, 8]
-    with pytest.raises(ConfigError, match=r"needs \[4\]"):  # 5 lies inside [4, 6, 8]; 4 is gone
-        reproduce.train(argv, "reacher", 1, work, 10.0, "test", None, 3)
-    assert len(asked) == 2
 
 
 @pytest.mark.parametrize("args, match", [
