@@ -4,6 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
+# pytest-xdist workers: one per core of the 2-core CI machine
+TEST_WORKERS ?= 2
+
 .PHONY: run test lint clean
 
 $(STAMP): pyproject.toml
@@ -19,7 +22,7 @@ run: $(STAMP)
 	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 segment_steps=50 iterations=200 out=runs/reacher-gail
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=25
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=40
 
 lint: $(STAMP)
 	$(BIN)/ruff check rail_jax tests experiments

@@ -27,12 +27,16 @@ def test_a_pmapped_step_fed_the_shim_then_itself_compiles_once():
     x = ppo.device_put_replicated(np.arange(3.0), jax.local_devices())
     logger = logging.getLogger("jax")
     logger.addHandler(handler)
+    # a hit in the suite's persistent compilation cache (conftest) logs no compilation
+    cache = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
     try:
         with jax.log_compiles():
             for _ in range(3):
                 x = step(x)
     finally:
         logger.removeHandler(handler)
+        jax.config.update("jax_enable_compilation_cache", cache)
     assert sum(m.startswith("Finished XLA compilation of jit(_fun)") for m in records) == 1
 
 
