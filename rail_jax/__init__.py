@@ -1,6 +1,7 @@
 """rail_jax: Risk-Averse Imitation Learning (Santara et al.) on Brax/MJX, end to end in JAX."""
 
 import os
+import warnings
 from importlib import metadata
 
 __version__ = "0.1.0"
@@ -43,3 +44,7 @@ def _import_mjx_quietly() -> None:
 
 
 _import_mjx_quietly()
+# brax warns on every env it builds that its own pipelines are unmaintained; every env here
+# runs on MJX, which the warning points to
+warnings.filterwarnings("ignore", message="Brax System, piplines and environments",
+                        category=UserWarning)

@@ -84,11 +84,8 @@ class Config:
         "(openai/imitation's GaussianPolicy) has; network: the 2·Da outputs the paper's §4 "
         "describes", choices=("network", "param"))
     action_squash: str = option(
-        "clip", "how the policy's Gaussian sample a reaches the env's box [-1, 1]: clip: the "
-        "env and the discriminator get a clipped to the box; tanh: the env gets tanh(a) and the "
-        "discriminator sees a, the demonstrations' actions mapped back by atanh, so that "
-        "imitator and expert share one unbounded action space, as openai/imitation's do (our "
-        "experts are brax PPO's tanh-squashed Gaussians; docs/imitation.md)",
+        "clip", "how the Gaussian sample a reaches the env's box: clip: env and D get a clipped; "
+        "tanh: the env gets tanh(a), D sees a and the demonstrations' atanh (docs/imitation.md)",
         choices=("clip", "tanh"))
     policy_ent_coef: float = option(0.0, "entropy bonus of the policy step", check=at_least(0))
     hidden: int = option(100, "width of both hidden layers of every network", check=POSITIVE)

@@ -11,7 +11,7 @@ from rail_jax import demos, options, train
 from rail_jax.config import Config
 from rail_jax.options import ConfigError, at_least, option, within
 
-COMMANDS = ["train", "sweep", "evaluate", "bench", "expert", "demos"]
+COMMANDS = ["train", "sweep", "evaluate", "bench", "expert", "demos", "plot"]
 
 
 @pytest.mark.parametrize("tool", COMMANDS)
