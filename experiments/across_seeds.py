@@ -6,7 +6,7 @@
 Each `table.json` pools its seeds and bootstraps episodes, so its intervals hold the luck of
 the evaluation episodes but not of training. This reads each table's per-seed GR at its
 largest episode count and gives their mean with a Student-t interval over seeds
-(`evaluate.across_runs`), beside the pooled figure, and one-sided p-values of GR-CVaR > 0
+(`report.across_runs`), beside the pooled figure, and one-sided p-values of GR-CVaR > 0
 over seeds, as out.json and out.md. It reads the
 committed tables only; nothing is rolled out again.
 
@@ -27,7 +27,7 @@ import json
 import sys
 from pathlib import Path
 
-from rail_jax import evaluate, provenance
+from rail_jax import provenance, report
 from rail_jax.options import help_text, option, parse, wants_help
 
 KEYS = ("gr_var", "gr_cvar")
@@ -42,7 +42,7 @@ def summarize(table: dict) -> dict:
     return {"seeds": table["seeds"], "episodes": int(many[9:]), "num_envs": table["num_envs"],
             "trained_on": sorted({seg["card"] for seg in table["training"]}),
             "pooled": {k: t[k] for k in KEYS}, "per_seed": per,
-            "across_seeds": {k: evaluate.across_runs(v) for k, v in per.items()}}
+            "across_seeds": {k: report.across_runs(v) for k, v in per.items()}}
 
 
 def same_experiment(table: dict) -> dict:
@@ -78,7 +78,7 @@ def join(tables: dict, names: list[str]) -> dict:
     return {"seeds": seeds, "episodes": first["episodes"], "num_envs": rows[0]["num_envs"],
             "trained_on": sorted({c for r in rows for c in r["trained_on"]}),
             "pooled": None, "per_seed": per, "joins": names,
-            "across_seeds": {k: evaluate.across_runs(v) for k, v in per.items()}}
+            "across_seeds": {k: report.across_runs(v) for k, v in per.items()}}
 
 
 def holm(ps: dict[str, float]) -> dict[str, float]:

@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 from rail_jax import envs, metrics, policies, provenance
-from rail_jax.demos import SHIPPED
+from rail_jax.demonstrations import SHIPPED
 from rail_jax.options import at_least, help_text, option, parse, wants_help
 
 # What brax's PPO reaches on the same env (MJX, our solver, episode length, action_repeat=1)

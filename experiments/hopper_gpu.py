@@ -1,7 +1,7 @@
 """GPU check of the trainer on Hopper: raw simulation vs training throughput, same env and batch.
 
-    python experiments/hopper_gpu.py OUT_DIR [num_envs=2048] [expert_seconds=200] [iterations=20] \
-        [work=DIR]
+    python experiments/hopper_gpu.py out=OUT_DIR [num_envs=2048] [expert_seconds=200] \
+        [iterations=20] [work=DIR]
 
 1. raw simulation: B envs, 1000 steps of uniform random actions in one jitted lax.scan (timed
    after a warm-up call on inputs of the same types);
@@ -20,6 +20,7 @@ import os
 # and they start out of memory (seen on an H100).
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -29,9 +30,21 @@ from pathlib import Path
 
 import numpy as np
 
-from rail_jax import checkpoint, demos, envs, provenance, train
-from rail_jax.bench import sim_steps_per_s
+from rail_jax import checkpoint, demonstrations, envs, options, provenance, runs
 from rail_jax.config import Config
+from rail_jax.options import ConfigError, above, at_least, option
+from rail_jax.speed import sim_steps_per_s
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    out: str | None = option(None, "the results folder", required=True)
+    num_envs: int = option(2048, "parallel envs of every part", check=at_least(1))
+    expert_seconds: float = option(200.0, "seconds of TRPO on the true reward for the expert",
+                                   check=above(0))
+    iterations: int = option(20, "GAIL iterations timed (the first two excluded)",
+                             check=at_least(3))
+    work: str | None = option(None, "where the run directories go; none: out")
 
 
 def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations: int = 20,
@@ -51,7 +64,7 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
     class Done(Exception):
         pass
 
-    show = train.Progress(cfg.iterations)
+    show = runs.Progress(cfg.iterations)
 
     def stop_after(it, m):
         show(it, m)
@@ -59,14 +72,14 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
             raise Done
 
     try:
-        train.run(cfg, progress_fn=stop_after)
+        runs.train_one(cfg, progress_fn=stop_after)
     except Done:
         pass
     expert_iters = checkpoint.manager(expert_dir).latest_step()  # demos come from this one
     demo_path = out / "hopper-demos.npz"
     subprocess.run([sys.executable, "-m", "rail_jax.demos", f"expert={expert_dir}", "n=25",
                     f"out={demo_path}"], check=True)
-    _, meta = demos.load(demo_path, "hopper")
+    _, meta = demonstrations.load(demo_path, "hopper")
 
     run_dir = work / "gail"
     cmd = [sys.executable, "-m", "rail_jax.train", "env=hopper", f"num_envs={num_envs}",
@@ -107,6 +120,12 @@ def main(out: str, num_envs: int = 2048, expert_seconds: float = 200, iterations
 
 
 if __name__ == "__main__":
-    kw = dict(a.split("=", 1) for a in sys.argv[2:])
-    main(sys.argv[1], int(kw.get("num_envs", 2048)), float(kw.get("expert_seconds", 200)),
-         int(kw.get("iterations", 20)), kw.get("work"))
+    if options.wants_help(sys.argv[1:]):
+        print(options.help_text("python experiments/hopper_gpu.py", Args))
+        sys.exit(0)
+    try:
+        a = options.parse(Args, sys.argv[1:])
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    main(a.out, a.num_envs, a.expert_seconds, a.iterations, a.work)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import checkpoint, demos, envs, learner, options, policies, ppo, provenance, sweep
+from rail_jax import checkpoint, demonstrations, envs, learner, options, policies, ppo, provenance, runs
 from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
 from rail_jax.members import Member
 from rail_jax.options import at_least, option
@@ -86,7 +86,7 @@ def members_part(cfg: Config, seeds: int, max_seconds, episodes: int, expert_ret
     ms = ([Member(0.0, cfg.alpha, s) for s in range(seeds)]
           + [Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
     scfg = dataclasses.replace(cfg, out=str(work / "sweep"))
-    sweep.run(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
+    runs.train_sweep(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
     dirs = [work / "sweep" / f"member-{i:02d}" for i in range(len(ms))]
     scores = evaluate(cfg, dirs, episodes)
     rows = []
@@ -165,8 +165,9 @@ def main(argv: list[str]) -> int:
     try:
         tool = dataclasses.asdict(options.parse(Args, own))
         cfg = parse_overrides(rest).resolved()
-        _, meta = demos.load(Path(cfg.expert) if cfg.expert else demos.shipped_path(cfg.env))
-    except (ConfigError, demos.DemoError) as e:
+        path = Path(cfg.expert) if cfg.expert else demonstrations.shipped_path(cfg.env)
+        _, meta = demonstrations.load(path)
+    except (ConfigError, demonstrations.DemoError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     passed = [a for a in rest if not a.startswith("env=")]

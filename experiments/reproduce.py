@@ -42,10 +42,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import checkpoint, envs, evaluate, options, policies, provenance, sweep
+from rail_jax import checkpoint, envs, options, policies, provenance, report, runs
 from rail_jax.config import Config, ConfigError, parse_overrides
-from rail_jax.demos import SHIPPED
-from rail_jax.demos import for_config as load_demos
+from rail_jax.demonstrations import SHIPPED
+from rail_jax.demonstrations import for_config as load_demos
 from rail_jax.options import at_least, option
 
 
@@ -66,11 +66,11 @@ class Args:
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
           command: str, until: int | None = None):
     if (work / "sweep.json").is_file():
-        cfg, ms = sweep.parse([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
+        cfg, ms = runs.parse_sweep([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
-        cfg, ms = sweep.parse(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
-    done = sweep.run(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
+        cfg, ms = runs.parse_sweep(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
+    done = runs.train_sweep(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
                      until=until) is not None
     return cfg, ms, done
 
@@ -164,7 +164,7 @@ def table(rets: dict, alpha: float) -> dict:
     """Table 2's and Table 3's figures, seeds pooled, and under `per_seed` each seed's GAIL
     and RAIL against the same expert episodes."""
     def one(r):
-        rep = evaluate.report({"expert": r["expert"], "gail": r["gail"], "run": r["rail"]},
+        rep = report.report({"expert": r["expert"], "gail": r["gail"], "run": r["rail"]},
                               alpha=alpha, paired=("gail", "run"))
         rep["rail"] = rep.pop("run")
         keep = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
@@ -176,7 +176,7 @@ def table(rets: dict, alpha: float) -> dict:
                 for s in sorted(rets["gail"])}
     out = {**one(pooled(rets)), "per_seed": per_seed}
     if len(per_seed) >= 2:
-        out["across_seeds"] = {k: evaluate.across_runs([r[k]["value"] for r in per_seed.values()])
+        out["across_seeds"] = {k: report.across_runs([r[k]["value"] for r in per_seed.values()])
                                for k in ("gr_var", "gr_cvar")}
     return out
 

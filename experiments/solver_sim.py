@@ -20,9 +20,9 @@ import jax.numpy as jnp
 from brax import envs as brax_envs
 
 from rail_jax import envs
-from rail_jax.bench import sim_steps_per_s
 from rail_jax.envs import TASKS
 from rail_jax.options import at_least, help_text, option, parse, wants_help
+from rail_jax.speed import sim_steps_per_s
 
 CONVERGED = "100:100"
 

@@ -8,7 +8,7 @@ The evaluation tables score the final policies only. This reads each member's me
 stochastic training rollouts, num_envs of them) and `train/return_mean` their mean return. In
 consecutive windows of `window` iterations, ending at the last, it averages both per member and
 pairs each seed's GAIL (λ_CVaR = 0) with its RAIL: the mean over seeds of GAIL's CVaR minus
-RAIL's with a Student-t interval over seeds (`evaluate.across_runs`; > 0 where RAIL's tail is
+RAIL's with a Student-t interval over seeds (`report.across_runs`; > 0 where RAIL's tail is
 lighter), and in how many seeds RAIL's tail is lighter, heavier, and its return higher, with
 a two-sided sign test. Writes out.json and out.md.
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from rail_jax import evaluate, provenance
+from rail_jax import provenance, report
 from rail_jax.options import at_least, help_text, option, parse, wants_help
 
 KEYS = {"cvar": "train/true_cost_cvar", "return": "train/return_mean"}
@@ -63,7 +63,7 @@ def windows(runs: dict, window: int) -> list[dict]:
         higher = mean["rail"]["return"] - mean["gail"]["return"]
         rows.append({"first": end - window + 1, "last": end,
                      **{a: {k: float(v.mean()) for k, v in mean[a].items()} for a in mean},
-                     "cvar_gail_minus_rail": evaluate.across_runs(lighter),
+                     "cvar_gail_minus_rail": report.across_runs(lighter),
                      "rail_lighter_tail": int((lighter > 0).sum()),
                      "rail_heavier_tail": int((lighter < 0).sum()),
                      "rail_higher_return": int((higher > 0).sum()), "seeds": len(seeds),

@@ -14,184 +14,13 @@ true cost against λ_CVaR, mean ± std over seeds).
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import shutil
 import sys
-import time
-from pathlib import Path
 
-import jax
-import numpy as np
-
-from rail_jax import checkpoint, demos, envs, loop, options, provenance, rundir
-from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, to_dict
-from rail_jax.members import Member, grid, init_states, make_step, member, spread, stack
-from rail_jax.options import at_least, option, wants_help
-from rail_jax.rundir import RunStopped, write_atomic
-
-
-def run(cfg: Config, ms: list[Member], expert=None, progress=True,
-        max_seconds: float | None = None, command: str | None = None,
-        until: int | None = None) -> dict | None:
-    """Trains all members for cfg.iterations; returns (and writes) the summary. With
-    `max_seconds`, stops at the first iteration past that many seconds of this call, and with
-    `until` at that iteration at the latest; either saves a checkpoint there and returns None
-    if cfg.iterations is not reached (resume goes on). sweep.json lists each call's iterations
-    with its card, commit (at its start) and `command`. Raises RunStopped, after a checkpoint
-    of the last good iteration, on SIGINT/SIGTERM or a non-finite value in any member."""
-    env = envs.make(cfg.env)
-    if cfg.reward == "gail" and expert is None:
-        expert = demos.for_config(cfg)
-    out = Path(cfg.out)
-    dirs = [out / f"member-{i:02d}" for i in range(len(ms))]
-    states = init_states(cfg, env, ms)
-    if cfg.resume is not None:
-        states = _restore(states, dirs)
-    start = int(states.iteration[0])
-    if cfg.resume is None and cfg.overwrite and out.is_dir():
-        shutil.rmtree(out)
-    for d, m in zip(dirs, ms, strict=True):
-        d.mkdir(parents=True, exist_ok=True)
-        member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
-        write_atomic(d / "config.json", json.dumps(to_dict(member_cfg), indent=2))
-    meta_path = out / "sweep.json"
-    segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
-    meta = {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms],
-            "segments": segments}
-    write_atomic(meta_path, json.dumps(meta, indent=2))
-    # the commit that trains, read now: a result written later must not name a commit made
-    # while it ran
-    started = provenance.record(command or " ".join(sys.argv))
-
-    def show(it, m):
-        if progress:
-            ret = m["train/return_mean"]  # NaN in members where no episode ended
-            mean = ret[np.isfinite(ret)].mean() if np.isfinite(ret).any() else np.nan
-            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | "
-                  f"{m['train/steps_per_s'].sum():>10,.0f} env steps/s | return {mean:9.2f}",
-                  flush=True)
-
-    states, pad = spread(states, cfg.devices)
-    if pad and progress:
-        print(f"{len(ms)} members over {len(ms) + pad} slots on "
-              f"{min(cfg.devices or len(jax.local_devices()), len(jax.local_devices()))} "
-              f"devices: {pad} padding, dropped", flush=True)
-    try:
-        it = loop.train(cfg, dirs, states, jax.jit(make_step(cfg, env, expert)), stacked=True,
-                        resumed=cfg.resume is not None, resume_command=f"python -m rail_jax.sweep "
-                        f"resume={out}", progress_fn=show, end=until, max_seconds=max_seconds)
-    finally:
-        saved = max(checkpoint.steps(dirs[0]), default=0)
-        if saved > start:
-            segments.append({**started, "iterations": f"{start + 1}-{saved}"})
-            write_atomic(meta_path, json.dumps(meta, indent=2))
-    if it < cfg.iterations:
-        return None
-    final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
-    return write_summary(out, ms, {k: np.array([f[k] for f in final]) for k in final[0]})
-
-
-def _restore(states, dirs: list[Path]):
-    """Every member's checkpoint of the last iteration that all of them hold, stacked. A
-    command killed while it saved leaves some members one checkpoint ahead; those newer ones
-    are deleted, since the resumed run trains those iterations again and would save them
-    anew."""
-    held = [checkpoint.steps(d) for d in dirs]
-    if not all(held):
-        raise ConfigError(f"resume: {dirs[[bool(h) for h in held].index(False)]} holds no checkpoint")
-    common = set.intersection(*map(set, held))
-    if not common:
-        raise ConfigError(f"resume: no iteration is checkpointed in every member of "
-                          f"{dirs[0].parent}; start it anew with overwrite=true")
-    step = max(common)
-    for d in dirs:
-        checkpoint.delete_after(d, step)
-    return stack([checkpoint.restore(d, member(states, i), step) for i, d in enumerate(dirs)])
-
-
-def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
-    rows = []
-    for lam, alpha in dict.fromkeys((m.lambda_cvar, m.alpha) for m in ms):
-        idx = [i for i, m in enumerate(ms) if (m.lambda_cvar, m.alpha) == (lam, alpha)]
-        ret, cv = final["train/return_mean"][idx], final["train/true_cost_cvar"][idx]
-        rows.append(dict(lambda_cvar=lam, alpha=alpha, seeds=[ms[i].seed for i in idx],
-                         return_mean=float(ret.mean()), return_std=float(ret.std()),
-                         cvar_mean=float(cv.mean()), cvar_std=float(cv.std())))
-    summary = {"members": [dataclasses.asdict(m) for m in ms], "rows": rows}
-    write_atomic(out / "summary.json", json.dumps(summary, indent=2))
-    lines = ["| λ_CVaR | α | seeds | final mean return | final CVaR_α of true cost |",
-             "| --- | --- | --- | --- | --- |"]
-    lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {len(r['seeds'])} | {r['return_mean']:.2f} ± "
-              f"{r['return_std']:.2f} | {r['cvar_mean']:.2f} ± {r['cvar_std']:.2f} |" for r in rows]
-    write_atomic(out / "summary.md", "\n".join(lines) + "\n")
-    _plot(out / "summary.png", rows)
-    return summary
-
-
-def _plot(path: Path, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for alpha in dict.fromkeys(r["alpha"] for r in rows):
-        sel = [r for r in rows if r["alpha"] == alpha]
-        lam = [r["lambda_cvar"] for r in sel]
-        for ax, key in zip(axes, ("return", "cvar"), strict=True):
-            ax.errorbar(lam, [r[f"{key}_mean"] for r in sel], yerr=[r[f"{key}_std"] for r in sel],
-                        marker="o", capsize=3, label=f"α={alpha}")
-    axes[0].set(xlabel="λ_CVaR", ylabel="final mean true return")
-    axes[1].set(xlabel="λ_CVaR", ylabel="final CVaR_α of true cost")
-    axes[1].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-@dataclasses.dataclass(frozen=True)
-class Grid:
-    lambda_cvar: tuple[float, ...] | None = option(
-        None, "λ_CVaR of the members, comma-separated; none: the task's Table 1 value",
-        check=at_least(0))
-    alpha: tuple[float, ...] | None = option(None, "α of the members, comma-separated; none: 0.9",
-                                             check=options.within(0, 1))
-    seeds: int = option(1, "seeds of each (λ_CVaR, α): seed, seed+1, ...", check=at_least(1))
-
-
-def _resumed(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
-    path = Path(run_dir) / "sweep.json"
-    try:
-        saved = json.loads(path.read_text())
-        base, ms = from_dict(saved["config"]), [Member(**m) for m in saved["members"]]
-    except (OSError, ValueError, TypeError, KeyError) as e:
-        raise ConfigError(f"resume: cannot read {path} ({e})") from None
-    return rundir.resumed(argv, base, run_dir), ms
-
-
-def done_iterations(cfg: Config, n: int) -> int:
-    """The last iteration every one of a sweep's n members has checkpointed (0: none)."""
-    held = [set(checkpoint.steps(Path(cfg.out) / f"member-{i:02d}")) for i in range(n)]
-    return max(set.intersection(*held), default=0)
-
-
-def parse(argv: list[str]) -> tuple[Config, list[Member]]:
-    """The sweep's config and members from its command line; checks, before anything is
-    written, that a new sweep's out= can hold it and that a resume has something to do."""
-    own, rest = options.split(argv, Grid)
-    g = options.parse(Grid, own)
-    cfg = parse_overrides(rest)
-    if cfg.resume is not None:
-        if own:
-            raise ConfigError(f"{own[0].partition('=')[0]}: a resumed sweep keeps its members")
-        return _resumed(cfg.resume, rest)
-    cfg = cfg.resolved()
-    if cfg.out is None:
-        cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")
-    rundir.check_out(Path(cfg.out), cfg.overwrite)
-    seeds = [cfg.seed + i for i in range(g.seeds)]
-    return cfg, grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds)
+from rail_jax import demonstrations, options, rundir
+from rail_jax.config import Config, ConfigError
+from rail_jax.options import wants_help
+from rail_jax.rundir import RunStopped
+from rail_jax.runs import Grid, done_iterations, parse_sweep, train_sweep
 
 
 def main(argv: list[str]) -> int:
@@ -200,11 +29,11 @@ def main(argv: list[str]) -> int:
                                 "[alpha=A1,..] [seeds=N] [key=value ...]"))
         return 0
     try:
-        cfg, ms = parse(argv)
+        cfg, ms = parse_sweep(argv)
         if cfg.resume is not None:
             rundir.check_iterations(cfg, done_iterations(cfg, len(ms)))
-        expert = demos.for_config(cfg) if cfg.reward == "gail" else None
-        run(cfg, ms, expert, command="python -m rail_jax.sweep " + " ".join(argv))
+        expert = demonstrations.for_config(cfg) if cfg.reward == "gail" else None
+        train_sweep(cfg, ms, expert, command="python -m rail_jax.sweep " + " ".join(argv))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -17,7 +17,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 import jax
 import pytest
 
-from rail_jax import demos, envs
+from rail_jax import demonstrations, envs
 
 
 @pytest.fixture(scope="session")
@@ -32,5 +32,5 @@ def hopper():
 
 @pytest.fixture(scope="session")
 def reacher_demos():
-    d, meta = demos.load(demos.shipped_path("reacher"), "reacher")
+    d, meta = demonstrations.load(demonstrations.shipped_path("reacher"), "reacher")
     return jax.tree.map(lambda x: x[:18], d), meta

@@ -6,7 +6,7 @@ import logging
 import jax
 import numpy as np
 
-from rail_jax import bench, ppo
+from rail_jax import bench, ppo, speed
 
 
 def test_device_put_replicated_gives_one_copy_per_device():
@@ -41,7 +41,7 @@ def test_a_pmapped_step_fed_the_shim_then_itself_compiles_once():
 
 
 def test_brax_ppo_trains_through_the_shim():
-    sps = bench.ppo_steps_per_s("reacher", num_envs=4, batch_size=8, num_minibatches=2,
+    sps = speed.ppo_steps_per_s("reacher", num_envs=4, batch_size=8, num_minibatches=2,
                                 unroll_length=5)
     assert np.isfinite(sps) and sps > 0
 
@@ -67,7 +67,7 @@ def test_bench_cli_writes_and_merges_records(tmp_path):
 
 def test_measure_reports_each_part_as_it_ends():
     seen = []
-    rec = bench.measure("reacher", 2, iterations=1, sweep_members=2, with_ppo=False,
+    rec = speed.measure("reacher", 2, iterations=1, sweep_members=2, with_ppo=False,
                         with_phases=False, report=lambda r: seen.append(dict(r)))
     assert [sorted(k for k in ("sim_steps_per_s", "train_steps_per_s", "sweep_steps_per_s")
                    if r.get(k)) for r in seen] == [

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import chunks, demos, learner, trpo
+from rail_jax import chunks, demonstrations, learner, trpo
 from rail_jax.config import Config
 
 
@@ -126,7 +126,7 @@ def test_hopper_passes_skip_the_padding_and_match_the_whole_batch(hopper):
     # A fresh policy falls within tens of Hopper's 1000 steps, so most slices are skipped.
     cfg = Config(env="hopper", num_envs=8, value_steps=2, time_slices=1, sampler="episodes",
                  min_total_sa=0)
-    d, _ = demos.load(demos.shipped_path("hopper"), "hopper")
+    d, _ = demonstrations.load(demonstrations.shipped_path("hopper"), "hopper")
     whole, part = (learner.make_phases(c, hopper, d)
                    for c in (cfg, dataclasses.replace(cfg, time_slices=None)))
     s, ep = whole.rollout(learner.init_state(cfg, hopper, jax.random.PRNGKey(3)))

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from rail_jax import demos, options, train
+from rail_jax import demonstrations, options, train
 from rail_jax.config import Config
 from rail_jax.options import ConfigError, at_least, option, within
 
@@ -97,7 +97,7 @@ def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
 
 
 def test_env_without_shipped_demonstrations(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(demos, "SHIPPED", tmp_path / "experts")
+    monkeypatch.setattr(demonstrations, "SHIPPED", tmp_path / "experts")
     assert train.main(["env=hopper", f"out={tmp_path / 'run'}"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: expert: no demonstrations shipped for hopper; pass expert=")

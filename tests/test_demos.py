@@ -4,7 +4,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from rail_jax import demos, envs
+from rail_jax import demonstrations, envs
 
 
 def _write(path, **over):
@@ -21,8 +21,8 @@ def test_round_trip(tmp_path):
     rng = np.random.default_rng(0)
     obs, act, rew = rng.normal(size=(4, 50, 11)), rng.normal(size=(4, 50, 2)), rng.normal(size=(4, 50))
     meta = {"env": "reacher", "seed": 3}
-    demos.save(tmp_path / "d.npz", obs, act, rew, [50, 10, 3, 1], meta)
-    d, m = demos.load(tmp_path / "d.npz", "reacher")
+    demonstrations.save(tmp_path / "d.npz", obs, act, rew, [50, 10, 3, 1], meta)
+    d, m = demonstrations.load(tmp_path / "d.npz", "reacher")
     np.testing.assert_allclose(d.obs, obs, rtol=1e-6)
     np.testing.assert_allclose(d.act, act, rtol=1e-6)
     np.testing.assert_array_equal(d.length, [50, 10, 3, 1])
@@ -32,13 +32,13 @@ def test_round_trip(tmp_path):
 def test_digest_sees_the_numbers_not_the_metadata(tmp_path):
     rng = np.random.default_rng(1)
     obs, act, rew = rng.normal(size=(3, 20, 11)), rng.normal(size=(3, 20, 2)), rng.normal(size=(3, 20))
-    demos.save(tmp_path / "a.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
-    demos.save(tmp_path / "b.npz", obs, act, rew, [20, 5, 1], {"expert": "/another/checkout"})
+    demonstrations.save(tmp_path / "a.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
+    demonstrations.save(tmp_path / "b.npz", obs, act, rew, [20, 5, 1], {"expert": "/another/checkout"})
     obs[2, 4, 7] = np.nextafter(np.float32(obs[2, 4, 7]), np.float32(np.inf))
-    demos.save(tmp_path / "c.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
+    demonstrations.save(tmp_path / "c.npz", obs, act, rew, [20, 5, 1], {"expert": "/one/checkout"})
     a, b, c = (tmp_path / f"{n}.npz" for n in "abc")
     assert a.read_bytes() != b.read_bytes()
-    assert demos.digest(a) == demos.digest(b) != demos.digest(c)
+    assert demonstrations.digest(a) == demonstrations.digest(b) != demonstrations.digest(c)
 
 
 @pytest.mark.parametrize("over, problem", [
@@ -54,8 +54,8 @@ def test_digest_sees_the_numbers_not_the_metadata(tmp_path):
 ])
 def test_bad_files_are_clear_errors(tmp_path, over, problem):
     path = _write(tmp_path / "bad.npz", **over)
-    with pytest.raises(demos.DemoError) as e:
-        demos.load(path, "reacher")
+    with pytest.raises(demonstrations.DemoError) as e:
+        demonstrations.load(path, "reacher")
     assert str(path) in str(e.value) and problem in str(e.value)
 
 
@@ -67,8 +67,8 @@ def test_unreadable_files(tmp_path):
     text.write_text("not an archive")
     for path, problem in ((truncated, "not a readable .npz"), (text, "not a readable .npz"),
                           (tmp_path / "absent.npz", "no such file")):
-        with pytest.raises(demos.DemoError, match=problem):
-            demos.load(path, "reacher")
+        with pytest.raises(demonstrations.DemoError, match=problem):
+            demonstrations.load(path, "reacher")
     assert zipfile.is_zipfile(good)
 
 
@@ -80,9 +80,10 @@ def test_shipped_reacher_demos_match_env(reacher, reacher_demos):
     assert json.dumps(meta)
 
 
-@pytest.mark.parametrize("name", sorted(p.parent.name for p in demos.SHIPPED.glob("*/demos.npz")))
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in demonstrations.SHIPPED.glob("*/demos.npz")))
 def test_every_shipped_npz_matches_its_env(name):
-    d, meta = demos.load(demos.SHIPPED / name / "demos.npz", name)  # strict: sizes, lengths, NaN
+    # strict: sizes, lengths, NaN
+    d, meta = demonstrations.load(demonstrations.SHIPPED / name / "demos.npz", name)
     env, task = envs.make(name), envs.task(name)
     assert d.obs.shape[1:] == (task.episode_length, env.observation_size)
     assert d.act.shape[1:] == (task.episode_length, env.action_size)
@@ -90,7 +91,7 @@ def test_every_shipped_npz_matches_its_env(name):
     assert meta["env"] == name
 
 
-@pytest.mark.parametrize("name", sorted(p.parent.name for p in demos.SHIPPED.glob("*/demos.json")))
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in demonstrations.SHIPPED.glob("*/demos.json")))
 def test_every_shipped_recipe_can_regenerate_for_its_env(name):
     """A recipe ships instead of demos.npz; sampling its n episodes (Humanoid: 240 × 1000 steps)
     is too slow for CPU tests, so check what it needs: a valid recipe of at least Table 1's
@@ -99,7 +100,7 @@ def test_every_shipped_recipe_can_regenerate_for_its_env(name):
 
     from rail_jax import policies
 
-    expert_dir = demos.SHIPPED / name
+    expert_dir = demonstrations.SHIPPED / name
     recipe = json.loads((expert_dir / "demos.json").read_text())
     assert recipe["n"] >= envs.task(name).expert_trajectories and recipe["mode"] in ("stochastic", "mean")
     assert not (expert_dir / "demos.npz").exists()  # shipped_path prefers an npz over the recipe
@@ -128,5 +129,5 @@ def test_a_built_wheel_carries_every_shipped_expert_file(tmp_path):
                     "--no-build-isolation", "-q", "-w", str(tmp_path)], check=True)
     (wheel,) = tmp_path.glob("rail_jax-*.whl")
     inside = set(zipfile.ZipFile(wheel).namelist())
-    shipped = {str(p.relative_to(root)) for p in demos.SHIPPED.rglob("*") if p.is_file()}
+    shipped = {str(p.relative_to(root)) for p in demonstrations.SHIPPED.rglob("*") if p.is_file()}
     assert shipped and shipped <= inside, sorted(shipped - inside)[:5]

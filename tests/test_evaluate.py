@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from rail_jax import demos, evaluate, metrics, policies
+from rail_jax import demonstrations, evaluate, metrics, policies, report
 
-EXPERT = str(demos.SHIPPED / "reacher")
+EXPERT = str(demonstrations.SHIPPED / "reacher")
 
 
 def test_report_point_estimates_and_intervals():
     rng = np.random.default_rng(0)
     agents = {"expert": rng.normal(-7, 2, 50), "gail": rng.normal(-15, 6, 50), "run": rng.normal(-12, 3, 50)}
-    rep = evaluate.report(agents, alpha=0.9, n_boot=500, seed=1)
+    rep = report.report(agents, alpha=0.9, n_boot=500, seed=1)
     for name, r in agents.items():
         var, cvar = metrics.var_cvar(-r, 0.9)
         assert rep[name]["mean_return"]["value"] == pytest.approx(r.mean())
@@ -34,13 +34,13 @@ def test_paired_agents_are_resampled_together():
     rng = np.random.default_rng(0)
     agents = {"expert": rng.normal(-7, 2, 40), "gail": rng.normal(-15, 6, 40)}
     agents["run"] = agents["gail"].copy()
-    paired = evaluate.report(agents, n_boot=300, paired=("gail", "run"))
-    alone = evaluate.report(agents, n_boot=300)
+    paired = report.report(agents, n_boot=300, paired=("gail", "run"))
+    alone = report.report(agents, n_boot=300)
     assert paired["gr_cvar"]["ci95"] == [0.0, 0.0] and paired["gr_var"]["ci95"] == [0.0, 0.0]
     lo, hi = alone["gr_cvar"]["ci95"]
     assert lo < 0 < hi
     with pytest.raises(ValueError, match="equal episode counts"):
-        evaluate.report({**agents, "run": agents["gail"][:30]}, paired=("gail", "run"))
+        report.report({**agents, "run": agents["gail"][:30]}, paired=("gail", "run"))
 
 
 def test_reports_against_one_expert_resample_it_once(monkeypatch):
@@ -51,16 +51,16 @@ def test_reports_against_one_expert_resample_it_once(monkeypatch):
     fresh = []
     for agents in seeds:
         evaluate._FIRST.clear()
-        fresh.append(evaluate.report(agents, n_boot=300, paired=("gail", "run")))
+        fresh.append(report.report(agents, n_boot=300, paired=("gail", "run")))
     calls = []
-    real = evaluate.replicates
-    monkeypatch.setattr(evaluate, "replicates", lambda r, *a: calls.append(len(r)) or real(r, *a))
+    real = report.replicates
+    monkeypatch.setattr(report, "replicates", lambda r, *a: calls.append(len(r)) or real(r, *a))
     evaluate._FIRST.clear()
-    kept = [evaluate.report(agents, n_boot=300, paired=("gail", "run")) for agents in seeds]
+    kept = [report.report(agents, n_boot=300, paired=("gail", "run")) for agents in seeds]
     # bit for bit what drawing the expert's resamples anew gives, the later draws included
     assert json.dumps(kept) == json.dumps(fresh)
     assert calls == [400, 40, 40, 40, 40, 40, 40]
-    other = evaluate.report({**seeds[0], "expert": expert + 1.0}, n_boot=300, paired=("gail", "run"))
+    other = report.report({**seeds[0], "expert": expert + 1.0}, n_boot=300, paired=("gail", "run"))
     assert calls[-3:] == [400, 40, 40]
     assert other["expert"]["mean_return"]["value"] == pytest.approx(expert.mean() + 1.0)
 
@@ -131,16 +131,16 @@ def test_cli_errors(capsys, args, msg):
 
 
 def test_across_runs_is_the_student_t_interval_over_seeds():
-    a = evaluate.across_runs([1.0, 2.0, 3.0])
+    a = report.across_runs([1.0, 2.0, 3.0])
     # by hand: mean 2, sample std 1, t_0.975 with 2 degrees of freedom 4.3027
     assert a["value"] == pytest.approx(2.0) and a["std"] == pytest.approx(1.0)
     np.testing.assert_allclose(a["ci95"], [2 - 4.302653 / np.sqrt(3), 2 + 4.302653 / np.sqrt(3)],
                                rtol=1e-6)
     assert (a["runs"], a["positive"]) == (3, 3)
-    b = evaluate.across_runs([-5.0, 1.0, 7.0, 9.0])
+    b = report.across_runs([-5.0, 1.0, 7.0, 9.0])
     assert b["positive"] == 3 and b["ci95"][0] < 0 < b["ci95"][1]
     with pytest.raises(ValueError, match="at least 2 runs"):
-        evaluate.across_runs([4.0])
+        report.across_runs([4.0])
 
 
 def test_across_runs_one_sided_p_values_match_exact_references():
@@ -153,11 +153,11 @@ def test_across_runs_one_sided_p_values_match_exact_references():
     # t by hand: mean / (s / sqrt n) against Student's t with n - 1 degrees of freedom
     t = x.mean() / (x.std(ddof=1) / np.sqrt(len(x)))
     expected_t = 1 - scipy.stats.t.cdf(t, len(x) - 1)
-    a = evaluate.across_runs(x)
+    a = report.across_runs(x)
     assert a["p_wilcoxon"] == pytest.approx(expected_w) and a["p_t"] == pytest.approx(expected_t)
     # one-sided: the mirror image is the other tail; a zero run is dropped from the ranks
     mirror = np.mean(signs @ ranks >= ranks.sum() - observed)
-    assert evaluate.across_runs(-x)["p_wilcoxon"] == pytest.approx(mirror) and mirror > 0.5
-    assert evaluate.across_runs([0.0, *x])["p_wilcoxon"] == pytest.approx(expected_w)
-    assert evaluate.across_runs([0.0, 0.0])["p_wilcoxon"] == 1.0
-    assert evaluate.across_runs([0.0, 0.0])["p_t"] == 1.0 and evaluate.across_runs([2.0, 2.0])["p_t"] == 0.0
+    assert report.across_runs(-x)["p_wilcoxon"] == pytest.approx(mirror) and mirror > 0.5
+    assert report.across_runs([0.0, *x])["p_wilcoxon"] == pytest.approx(expected_w)
+    assert report.across_runs([0.0, 0.0])["p_wilcoxon"] == 1.0
+    assert report.across_runs([0.0, 0.0])["p_t"] == 1.0 and report.across_runs([2.0, 2.0])["p_t"] == 0.0

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import demos, expert, policies
+from rail_jax import demonstrations, demos, expert, policies
 
 TINY = dict(num_envs=4, batch_size=8, num_minibatches=2, unroll_length=5, num_timesteps=2000)
 
@@ -64,7 +64,7 @@ def test_demos_from_a_ppo_expert_are_deterministic(ppo_expert, tmp_path):
     assert a[0].shape == (3, 50, 11) and a[1].shape == (3, 50, 2)
     assert np.all(np.abs(a[1]) <= 1)
     assert demos.main([f"expert={out}", "n=3", f"out={tmp_path / 'd.npz'}"]) == 0
-    d, meta = demos.load(tmp_path / "d.npz", "reacher")
+    d, meta = demonstrations.load(tmp_path / "d.npz", "reacher")
     assert d.obs.shape == (3, 50, 11) and meta["env"] == "reacher"
 
 
@@ -85,13 +85,13 @@ def test_recipe_regenerates_demos_once_and_deterministically(ppo_expert, tmp_pat
         (shipped / "reacher" / name).symlink_to(out / name)
     (shipped / "reacher" / "demos.json").write_text(json.dumps({"n": 3, "seed": 4,
                                                                  "mode": "stochastic"}))
-    monkeypatch.setattr(demos, "SHIPPED", shipped)
+    monkeypatch.setattr(demonstrations, "SHIPPED", shipped)
     files = []
     for cache in ("a", "b"):
         monkeypatch.setenv("RAIL_JAX_CACHE", str(tmp_path / cache))
-        files.append(demos.shipped_path("reacher"))
+        files.append(demonstrations.shipped_path("reacher"))
     assert files[0] != files[1] and files[0].name == files[1].name
-    (a, meta), (b, _) = (demos.load(f, "reacher") for f in files)
+    (a, meta), (b, _) = (demonstrations.load(f, "reacher") for f in files)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     assert a.obs.shape == (3, 50, 11) and meta["seed"] == 4
@@ -99,13 +99,13 @@ def test_recipe_regenerates_demos_once_and_deterministically(ppo_expert, tmp_pat
     def sampled(*args):
         raise RuntimeError("sampled again")
 
-    monkeypatch.setattr(demos, "write", sampled)
-    assert demos.shipped_path("reacher") == files[1]
+    monkeypatch.setattr(demonstrations, "write", sampled)
+    assert demonstrations.shipped_path("reacher") == files[1]
     # Another recipe is another file.
     (shipped / "reacher" / "demos.json").write_text(json.dumps({"n": 3, "seed": 5,
                                                                  "mode": "stochastic"}))
     with pytest.raises(RuntimeError, match="sampled again"):
-        demos.shipped_path("reacher")
+        demonstrations.shipped_path("reacher")
     (shipped / "reacher" / "demos.json").write_text("{}")
-    with pytest.raises(demos.DemoError, match="not a recipe"):
-        demos.shipped_path("reacher")
+    with pytest.raises(demonstrations.DemoError, match="not a recipe"):
+        demonstrations.shipped_path("reacher")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rail_jax import train
+from rail_jax import runs
 from rail_jax.config import Config
 
 pytestmark = pytest.mark.learning
@@ -11,7 +11,7 @@ pytestmark = pytest.mark.learning
 
 def _history(cfg, expert=None):
     seen = []
-    train.run(cfg, expert, progress_fn=lambda it, m: seen.append(dict(m)))
+    runs.train_one(cfg, expert, progress_fn=lambda it, m: seen.append(dict(m)))
     return {k: np.array([m[k] for m in seen]) for k in seen[0]}
 
 

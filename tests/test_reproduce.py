@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from experiment_scripts import load
 
-from rail_jax import policies, sweep
+from rail_jax import policies, runs
 from rail_jax.config import ConfigError
-from rail_jax.demos import SHIPPED
+from rail_jax.demonstrations import SHIPPED
 
 reproduce = load("reproduce")
 
@@ -61,7 +61,7 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch)
 
     # last=2: the episodes of checkpoints 2 and 1 (the one max_seconds left), the latest's
     # rolled out with the seed's own key, as with last=1 (4 episodes each: main compiled that size)
-    cfg, ms = sweep.parse([f"resume={work}"])
+    cfg, ms = runs.parse_sweep([f"resume={work}"])
     member, key = work / "member-01", jax.random.fold_in(jax.random.PRNGKey(12345), 0)
     assert reproduce.last_steps(member, 2) == [2, 1]
     both, = reproduce.returns(cfg, ms, work, [8], SHIPPED / "reacher", last=2)
@@ -162,6 +162,6 @@ def test_tail_cut_is_two_sigma_unless_nothing_lies_beyond():
     (["evaluate=no"], "evaluate: expected true or false"),
 ])
 def test_main_refuses_bad_arguments_before_training(tmp_path, monkeypatch, args, match):
-    monkeypatch.setattr(reproduce.sweep, "run", lambda *a, **kw: pytest.fail("trained"))
+    monkeypatch.setattr(reproduce.runs, "train_sweep", lambda *a, **kw: pytest.fail("trained"))
     with pytest.raises(ConfigError, match=match):
         reproduce.main(["env=reacher", f"work={tmp_path / 'w'}", f"out={tmp_path / 'o'}", *args])

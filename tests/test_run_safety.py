@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from rail_jax import checkpoint, envs, learner, rundir, train
+from rail_jax import checkpoint, demonstrations, demos, envs, learner, rundir, sweep, train
 from rail_jax.config import from_dict
 
 TINY = ["env=reacher", "num_envs=4", "segment_steps=25", "value_steps=1", "checkpoint_every=1"]
@@ -191,7 +191,6 @@ def test_evaluate_stops_on_a_signal_without_a_traceback_or_a_report(done_run, tm
 
 
 def test_sweep_refuses_an_existing_run_and_a_resume_with_nothing_to_do(tmp_path, capsys):
-    from rail_jax import sweep
 
     run = tmp_path / "sweep"
     assert sweep.main(TINY + ["lambda_cvar=0,0.25", "iterations=2", f"out={run}"]) == 0
@@ -211,11 +210,10 @@ def test_sweep_refuses_an_existing_run_and_a_resume_with_nothing_to_do(tmp_path,
 
 
 def test_demos_never_overwrite_a_file_unasked(tmp_path, capsys):
-    from rail_jax import demos
 
-    shipped = demos.SHIPPED / "reacher" / "demos.npz"
+    shipped = demonstrations.SHIPPED / "reacher" / "demos.npz"
     before = hashlib.sha256(shipped.read_bytes()).hexdigest()
-    expert = str(demos.SHIPPED / "reacher")
+    expert = str(demonstrations.SHIPPED / "reacher")
     assert demos.main([f"expert={expert}", "n=2"]) == 2
     assert _error(capsys).startswith("error: out: required")
     existing = tmp_path / "d.npz"

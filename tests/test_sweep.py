@@ -6,7 +6,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import learner, members, sweep
+from rail_jax import learner, members, runs, sweep
 from rail_jax.config import Config
 
 CFG = Config(env="reacher", num_envs=4, segment_steps=30, iterations=2, value_steps=1).resolved()
@@ -16,7 +16,7 @@ def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
     demos = reacher_demos[0]
     ms = members.grid([0.0, 0.5], [0.9], [0, 1])
     cfg = dataclasses.replace(CFG, out=str(tmp_path))
-    summary = sweep.run(cfg, ms, demos, progress=False)
+    summary = runs.train_sweep(cfg, ms, demos, progress=False)
     assert len(summary["rows"]) == 2 and (tmp_path / "summary.png").is_file()
     step = jax.jit(learner.make_train_step(CFG, reacher, demos))
     for i, m in enumerate(ms):
@@ -69,25 +69,25 @@ def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos,
     # a commit made while the sweep trains is not the one that trained it
     monkeypatch.setattr(sweep.provenance, "commit",
                         lambda: "made-meanwhile" if logged_at_save else "at-start")
-    sweep.run(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
+    runs.train_sweep(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
     assert logged_at_save == [(2, 2), (2, 2), (4, 4), (4, 4)]
     segment, = json.loads((whole / "sweep.json").read_text())["segments"]
     assert (segment["commit"], segment["iterations"]) == ("at-start", "1-4")
     monkeypatch.setattr(checkpoint, "save", save)
     # out of time after iteration 1: checkpoint there, no summary
-    assert sweep.run(dataclasses.replace(base, out=str(split)), ms, demos, progress=False,
+    assert runs.train_sweep(dataclasses.replace(base, out=str(split)), ms, demos, progress=False,
                      max_seconds=0) is None
     # as if a command had been killed after logging past its last checkpoint
     log = split / "member-00" / "metrics.jsonl"
     log.write_text(log.read_text() + json.dumps({"iteration": 2, "train/wall_s": 1e6}) + "\n")
-    cfg, ms2 = sweep.parse([f"resume={split}", "iterations=4"])
+    cfg, ms2 = runs.parse_sweep([f"resume={split}", "iterations=4"])
     assert ms2 == ms and cfg.iterations == 4
     # until=3: iterations 2 and 3, checkpointed at 2 (checkpoint_every) and 3 (where it stops)
-    assert sweep.run(cfg, ms2, demos, progress=False, until=3) is None
+    assert runs.train_sweep(cfg, ms2, demos, progress=False, until=3) is None
     assert [checkpoint.steps(split / f"member-{i:02d}") for i in range(2)] == [[1, 2, 3]] * 2
     # as if killed while saving 3: member 01 is one checkpoint ahead, so both go on from 2
     shutil.rmtree(split / "member-00" / "checkpoints" / "3")
-    assert sweep.run(cfg, ms2, demos, progress=False) is not None
+    assert runs.train_sweep(cfg, ms2, demos, progress=False) is not None
     segments = json.loads((split / "sweep.json").read_text())["segments"]
     assert [seg["iterations"] for seg in segments] == ["1-1", "2-3", "3-4"]
     for i in range(2):
