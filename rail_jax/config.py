@@ -101,8 +101,8 @@ class Config:
     value_steps: int = option(5, "value Adam steps an iteration", check=NON_NEGATIVE)
     checkpoint_every: int = option(50, "iterations between checkpoints (and at the end)",
                                    check=POSITIVE)
-    devices: int | None = option(None, "local devices a sweep spreads its members over; "
-                                 "none: every visible one", check=POSITIVE)
+    devices: int | None = option(None, "local devices a sweep spreads its members over, or a run "
+                                 "its envs; none: every visible one", check=POSITIVE)
     tensorboard: bool = option(True, "also write every iteration's metrics as TensorBoard "
                                "events (out/tensorboard/; tensorboard --logdir out)")
     rollout_stop_early: bool = option(True, "episodes: stop simulating once every episode "

@@ -29,6 +29,7 @@ from rail_jax.config import Config
 from rail_jax.rollout import (
     SQUASH,
     Episodes,
+    as_is,
     init_segments,
     quota_horizon,
     rollout,
@@ -288,7 +289,7 @@ class Phases(NamedTuple):
 
 
 def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True,
-                axis_name: str | None = None) -> Phases:
+                axis_name: str | None = None, env_sharding=None) -> Phases:
     """The four parts of one iteration (rollout, discriminator, value, policy with ν) and the
     bookkeeping after them; see `make_train_step`."""
     cfg = cfg.resolved()
@@ -302,6 +303,8 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
     def live(ep: Episodes):
         return chunks.live(ep.mask, n_chunks, axis_name)
     squash = SQUASH[cfg.action_squash]
+    place = as_is if env_sharding is None else (
+        lambda st: jax.lax.with_sharding_constraint(st, env_sharding))
     imitate = cfg.reward == "gail"
     if imitate and demos is None:
         raise ValueError("reward='gail' needs expert demonstrations")
@@ -323,13 +326,14 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
         act = make_act_fn(nets, state)
         if segments:
             ep, carry = rollout_segment(env, act, k_roll, state.sampler, cfg.segment_steps, length,
-                                        squash)
+                                        squash, place)
             state = state.replace(sampler=carry)
         elif quota:
-            ep = rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name, squash)
+            ep = rollout_quota(env, act, k_roll, cfg.num_envs, length, quota, axis_name, squash,
+                               place)
         else:
             ep = rollout(env, act, k_roll, cfg.num_envs, length, cfg.rollout_stop_early, axis_name,
-                         squash)
+                         squash, place)
         state = state.replace(key=key)
         if with_cvar and cfg.nu_init is None:
             state = state.replace(nu=jax.lax.cond(
@@ -446,15 +450,17 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
 
 
 def make_train_step(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = True,
-                    axis_name: str | None = None):
+                    axis_name: str | None = None, env_sharding=None):
     """Builds the pure `train_step(state) -> (state, metrics)` of one iteration.
 
     with_cvar=False leaves the CVaR terms out of the program altogether (plain GAIL); it exists
     so tests can check that λ_CVaR = 0 reproduces it. reward="env" trains on the true reward
     (no discriminator, no CVaR): that is how experts are trained. A sweep passes the `axis_name`
-    it vmaps over, so that the members' rollouts stop together (see `rollout.rollout`).
+    it vmaps over, so that the members' rollouts stop together (see `rollout.rollout`). A run
+    spread over devices passes the `env_sharding` its env states are split by
+    (`members.spread_envs`), so that fresh resets are split the same way.
     """
-    p = make_phases(cfg, env, demos, with_cvar, axis_name)
+    p = make_phases(cfg, env, demos, with_cvar, axis_name, env_sharding)
 
     def train_step(state: TrainState):
         state, ep = p.rollout(state)

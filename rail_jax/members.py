@@ -13,9 +13,10 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from rail_jax import learner
-from rail_jax.config import Config
+from rail_jax.config import Config, ConfigError
 
 MEMBERS = "members"  # the vmapped axis of a sweep
+ENVS = "envs"  # the env axis of one run spread over devices
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,3 +68,30 @@ def spread(states, devices: int | None = None):
         states = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), states)
     sharding = NamedSharding(Mesh(np.asarray(local[:n_dev]), (MEMBERS,)), PartitionSpec(MEMBERS))
     return jax.device_put(states, sharding), pad
+
+
+def spread_envs(state, num_envs: int, devices: int | None = None):
+    """One run's state placed over `devices` local devices (None: all): the segments sampler's
+    env states split along the mesh's one axis, everything else replicated. With the returned
+    `env_sharding` given to `learner.make_train_step` (fresh resets are split the same way, so
+    the episodes samplers split too) and `out_shardings` to `jax.jit`, XLA partitions the step
+    so that each device simulates its own envs and every sum over the batch (the
+    discriminator's, value's and policy's gradients, the normalizers' statistics, the
+    Fisher-vector products and CG's dot products, the line search's surrogate and KL, ν's
+    gradient and the batch's VaR/CVaR) becomes an all-reduce: the update is the one-device
+    update of the whole batch, up to the order of float sums. Returns (state, env_sharding,
+    out_shardings), the last two None on one device."""
+    local = jax.local_devices()
+    n_dev = min(len(local) if devices is None else devices, len(local))
+    if n_dev <= 1:
+        return state, None, None
+    if num_envs % n_dev:
+        raise ConfigError(f"num_envs={num_envs} does not split evenly over {n_dev} devices; "
+                          f"set num_envs to a multiple of it, or devices=")
+    mesh = Mesh(np.asarray(local[:n_dev]), (ENVS,))
+    env_sharding, replicated = NamedSharding(mesh, PartitionSpec(ENVS)), NamedSharding(mesh, PartitionSpec())
+    placed = jax.device_put(state, replicated)
+    if state.sampler is not None:
+        placed = placed.replace(sampler=jax.device_put(state.sampler, env_sharding))
+    shardings = jax.tree.map(lambda x: x.sharding, placed)
+    return placed, env_sharding, (shardings, replicated)

@@ -24,6 +24,11 @@ def clip_to_box(action: jax.Array) -> jax.Array:
 SQUASH: dict[str, Callable] = {"clip": clip_to_box, "tanh": jnp.tanh}
 
 
+def as_is(env_state):
+    """`place` of a batch on one device: fresh env states stay where XLA puts them."""
+    return env_state
+
+
 class Episodes(NamedTuple):
     """Time-major [T, B, ...] batch of steps: one episode per env (column) cut at T steps, or,
     with `episode` set (`rollout_quota`), whole episodes back to back in each column."""
@@ -88,13 +93,14 @@ def sum_by_episode(x, episode, num: int):
 
 def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
             stop_early: bool = False, axis_name: str | None = None,
-            squash: Callable = clip_to_box) -> Episodes:
+            squash: Callable = clip_to_box, place: Callable = as_is) -> Episodes:
     """Runs `num_envs` episodes of at most `length` steps.
 
     act_fn(obs [B, Do], key) -> (action, mean, log_std) samples actions for the whole batch;
-    the env gets squash(action). Envs keep stepping after they terminate (brax has no per-env
-    stop), and those steps are masked out; their observations are zeroed so that nothing
-    downstream sees a diverged state.
+    the env gets squash(action). `place` is applied to every batch of fresh resets (a sharding
+    constraint that splits the envs over devices, in a run spread over several). Envs keep
+    stepping after they terminate (brax has no per-env stop), and those steps are masked out;
+    their observations are zeroed so that nothing downstream sees a diverged state.
     stop_early=True stops stepping once every episode has ended (a lax.while_loop writing into
     preallocated buffers; the steps it skips are masked anyway), which early in training, when
     episodes last tens of steps, saves most of the simulation. Both give the same valid steps.
@@ -103,7 +109,7 @@ def rollout(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int,
     per-member one would make vmap select between old and new copies of every buffer each step.
     """
     reset_key, scan_key = jax.random.split(key)
-    state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    state = place(jax.vmap(env.reset)(jax.random.split(reset_key, num_envs)))
     alive = jnp.ones((num_envs,), bool)
     keys = jax.random.split(scan_key, length)
 
@@ -150,7 +156,8 @@ def quota_horizon(length: int, quota: int) -> int:
 
 
 def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: int, quota: int,
-                  axis_name: str | None = None, squash: Callable = clip_to_box) -> Episodes:
+                  axis_name: str | None = None, squash: Callable = clip_to_box,
+                  place: Callable = as_is) -> Episodes:
     """Episodes of at most `length` steps back to back in each of `num_envs` envs: an env starts
     another while it has taken fewer than `quota` steps, and every episode started runs to its
     end. So the batch holds at least num_envs·quota state-action pairs of whole episodes, as
@@ -164,7 +171,7 @@ def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: 
     horizon = quota_horizon(length, quota)
     cols = jnp.arange(num_envs)
     reset_key, scan_key = jax.random.split(key)
-    state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    state = place(jax.vmap(env.reset)(jax.random.split(reset_key, num_envs)))
     keys = jax.random.split(scan_key, horizon)
     zeros = jnp.zeros((num_envs,), jnp.int32)
     carry = (state, jnp.ones((num_envs,), bool), zeros, zeros, zeros, zeros,
@@ -191,7 +198,7 @@ def rollout_quota(env, act_fn: Callable, key: jax.Array, num_envs: int, length: 
         again = end & (taken < quota)
 
         def restart(state):
-            fresh = jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(k, 1), num_envs))
+            fresh = place(jax.vmap(env.reset)(jax.random.split(jax.random.fold_in(k, 1), num_envs)))
             pick = lambda f, s: jnp.where(  # noqa: E731
                 again.reshape((-1,) + (1,) * (s.ndim - 1)), f, s).astype(s.dtype)
             return jax.tree.map(pick, fresh, state)
@@ -237,7 +244,8 @@ def init_segments(env, num_envs: int) -> SegmentCarry:
 
 
 def rollout_segment(env, act_fn: Callable, key: jax.Array, carry: SegmentCarry, steps: int,
-                    length: int, squash: Callable = clip_to_box) -> tuple[Episodes, SegmentCarry]:
+                    length: int, squash: Callable = clip_to_box,
+                    place: Callable = as_is) -> tuple[Episodes, SegmentCarry]:
     """`steps` steps of every env, from where the last segment left it; an env whose episode
     ends (terminated by the env, or at `length` steps) starts another at its next step.
 
@@ -255,7 +263,7 @@ def rollout_segment(env, act_fn: Callable, key: jax.Array, carry: SegmentCarry, 
     num_envs = carry.first.shape[0]
     cols = jnp.arange(num_envs)
     reset_key, scan_key = jax.random.split(key)
-    fresh = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
+    fresh = place(jax.vmap(env.reset)(jax.random.split(reset_key, num_envs)))
     keys = jax.random.split(scan_key, steps)
 
     def pick(take, new, old):

@@ -23,7 +23,16 @@ import numpy as np
 
 from rail_jax import checkpoint, demonstrations, envs, learner, loop, options, provenance, rundir
 from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, to_dict
-from rail_jax.members import Member, grid, init_states, make_step, member, spread, stack
+from rail_jax.members import (
+    Member,
+    grid,
+    init_states,
+    make_step,
+    member,
+    spread,
+    spread_envs,
+    stack,
+)
 from rail_jax.options import at_least, option
 from rail_jax.rundir import write_atomic
 
@@ -101,13 +110,17 @@ def train_one(cfg: Config, expert: learner.Demos | None = None,
         if restored is None:
             raise ConfigError(f"resume: {out} holds no checkpoint")
         state = restored
+    # before anything is written: an env count that does not split is refused
+    state, env_sharding, out_shardings = spread_envs(state, cfg.num_envs, cfg.devices)
+    if cfg.resume is not None:
         checkpoint.delete_after(out, at)  # skipped damaged ones; this run saves those anew
     elif cfg.overwrite and out.is_dir():
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "config.json", json.dumps(to_dict(cfg), indent=2))
 
-    step = jax.jit(learner.make_train_step(cfg, env, expert))
+    step = jax.jit(learner.make_train_step(cfg, env, expert, env_sharding=env_sharding),
+                   out_shardings=out_shardings)
     loop.train(cfg, [out], state, step, stacked=False, resumed=cfg.resume is not None,
                resume_command=f"python -m rail_jax.train resume={out}",
                progress_fn=progress_fn or Progress(cfg.iterations))

@@ -1,5 +1,5 @@
-"""Sweeps spread over several devices: four CPU devices forced in a subprocess (the rest of the
-suite keeps one), against the same sweep on one device."""
+"""Sweeps and single runs spread over several devices: four CPU devices forced in a subprocess
+(the rest of the suite keeps one), against the same sweep or run on one device."""
 
 import json
 import os
@@ -7,7 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
+
+from rail_jax import policies
 
 SCRIPT = """
 import sys
@@ -16,14 +19,22 @@ import jax
 assert len(jax.devices()) == 4, jax.devices()
 sys.exit(sweep.main(sys.argv[1:]))
 """
+TRAIN = SCRIPT.replace("sweep", "train")
 TINY = ["env=reacher", "num_envs=4", "segment_steps=25", "value_steps=1", "iterations=2",
         "checkpoint_every=1", "tensorboard=false"]
 
 
-def _sweep(out: Path, *args) -> subprocess.CompletedProcess:
+def _sweep(out: Path, *args, script=SCRIPT) -> subprocess.CompletedProcess:
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
-    return subprocess.run([sys.executable, "-c", SCRIPT, *TINY, *args, f"out={out}"], env=env,
+    return subprocess.run([sys.executable, "-c", script, *TINY, *args, f"out={out}"], env=env,
                           capture_output=True, text=True, timeout=900)
+
+
+def _equal_logs(a_rows: list[dict], b_rows: list[dict]) -> None:
+    for a, b, rtol in zip(a_rows, b_rows, (1e-4, 1e-2), strict=True):
+        for k, v in a.items():
+            if k not in ("train/wall_s", "train/steps_per_s"):
+                np.testing.assert_allclose(b[k], v, rtol=rtol, atol=1e-4, err_msg=k)
 
 
 def _logs(out: Path, n: int) -> list[list[dict]]:
@@ -45,11 +56,33 @@ def test_a_sweep_over_four_devices_equals_one_device(tmp_path):
     assert four.returncode == 0, four.stderr
     assert f"{n} members over 8 slots on 4 devices: 2 padding, dropped" in four.stdout
     for a_member, b_member in zip(_logs(tmp_path / "one", n), _logs(tmp_path / "four", n), strict=True):
-        for a, b, rtol in zip(a_member, b_member, (1e-4, 1e-2), strict=True):
-            for k, v in a.items():
-                if k not in ("train/wall_s", "train/steps_per_s"):
-                    np.testing.assert_allclose(b[k], v, rtol=rtol, atol=1e-4, err_msg=k)
+        _equal_logs(a_member, b_member)
     assert not (tmp_path / "four" / f"member-{n:02d}").exists()
+
+
+def test_a_run_over_four_devices_equals_one_device_and_its_checkpoints_move(tmp_path):
+    """8 envs split 2 a device: the batch's sums (gradients, statistics, Fisher-vector products,
+    CVaR figures) become all-reduces, equal to one device's up to the order of float sums (the
+    same tolerances as the sweep's). A checkpoint of the split run restores on one device (this
+    process), and a one-device run resumes split over four."""
+    rows = lambda d: [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]  # noqa: E731
+    one = _sweep(tmp_path / "one", "num_envs=8", "devices=1", script=TRAIN)
+    four = _sweep(tmp_path / "four", "num_envs=8", script=TRAIN)
+    assert one.returncode == 0, one.stderr
+    assert four.returncode == 0, four.stderr
+    _equal_logs(rows(tmp_path / "one"), rows(tmp_path / "four"))
+    a, b = policies.load(tmp_path / "one"), policies.load(tmp_path / "four")
+    assert len(jax.tree.leaves(b.params)[0].devices()) == 1
+    for x, y in zip(jax.tree.leaves(a.params.policy), jax.tree.leaves(b.params.policy), strict=True):
+        np.testing.assert_allclose(y, x, rtol=1e-2, atol=1e-4)
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    more = subprocess.run([sys.executable, "-c", TRAIN, f"resume={tmp_path / 'one'}", "iterations=3"],
+                          env=env, capture_output=True, text=True, timeout=900)
+    assert more.returncode == 0, more.stderr
+    assert [r["iteration"] for r in rows(tmp_path / "one")] == [1, 2, 3]
+    bad = _sweep(tmp_path / "odd", "num_envs=6", script=TRAIN)
+    assert bad.returncode == 2 and "num_envs=6 does not split evenly over 4 devices" in bad.stderr
+    assert not (tmp_path / "odd").exists()
 
 
 SPREAD = """
