@@ -69,7 +69,7 @@ def test_join_takes_the_interval_over_both_tables_seeds(tmp_path):
     row = json.loads(out.with_suffix(".json").read_text())["runs"]["first+again"]
     assert row["seeds"] == [0, 1, 2, 3, 4] and row["pooled"] is None
     assert row["per_seed"]["gr_cvar"] == [-10.0, 30.0, 20.0, 40.0, 0.0]
-    both = across_seeds.evaluate.across_runs([-10.0, 30.0, 20.0, 40.0, 0.0])
+    both = across_seeds.report.across_runs([-10.0, 30.0, 20.0, 40.0, 0.0])
     assert row["across_seeds"]["gr_cvar"] == both
     assert row["across_seeds"]["gr_var"]["value"] == pytest.approx(8.0)
     assert "| first+again | cpu | 64 | 1,000 | 5 | – |" in out.with_suffix(".md").read_text()

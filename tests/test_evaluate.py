@@ -50,12 +50,12 @@ def test_reports_against_one_expert_resample_it_once(monkeypatch):
              for _ in range(3)]
     fresh = []
     for agents in seeds:
-        evaluate._FIRST.clear()
+        report._FIRST.clear()
         fresh.append(report.report(agents, n_boot=300, paired=("gail", "run")))
     calls = []
     real = report.replicates
     monkeypatch.setattr(report, "replicates", lambda r, *a: calls.append(len(r)) or real(r, *a))
-    evaluate._FIRST.clear()
+    report._FIRST.clear()
     kept = [report.report(agents, n_boot=300, paired=("gail", "run")) for agents in seeds]
     # bit for bit what drawing the expert's resamples anew gives, the later draws included
     assert json.dumps(kept) == json.dumps(fresh)

@@ -67,7 +67,7 @@ def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos,
                                     (Path(mngr.directory).parent / "metrics.jsonl").open()][-1])),
         save(mngr, it, state)))
     # a commit made while the sweep trains is not the one that trained it
-    monkeypatch.setattr(sweep.provenance, "commit",
+    monkeypatch.setattr(runs.provenance, "commit",
                         lambda: "made-meanwhile" if logged_at_save else "at-start")
     runs.train_sweep(dataclasses.replace(base, out=str(whole)), ms, demos, progress=False)
     assert logged_at_save == [(2, 2), (2, 2), (4, 4), (4, 4)]
