@@ -62,13 +62,15 @@ def test_the_authors_term_raises_every_pairs_reward_where_eq_8_lowers_the_tails(
     one without it; eq. 8's exact term, which ascends the tail's cost, a lower one on the
     policy's pairs."""
     after = {}
-    for mode in ("none", "authors", "exact"):
-        cfg = dataclasses.replace(EPISODES, nu_init=-1e6, disc_cvar_grad=mode,
-                                  disc_lr=1e-4).resolved()  # small: the first-order effect
+    configs = {mode: dataclasses.replace(EPISODES, nu_init=-1e6, disc_cvar_grad=mode,
+                                         disc_lr=1e-4).resolved()  # small: the first-order effect
+               for mode in ("none", "authors", "exact")}
+    # one batch for all three: the rollout does not depend on the discriminator's term
+    state = learner.init_state(configs["none"], reacher, jax.random.PRNGKey(3))
+    state, ep = jax.jit(learner.make_phases(configs["none"], reacher, reacher_demos[0]).rollout)(state)
+    for mode, cfg in configs.items():
         p = learner.make_phases(cfg, reacher, reacher_demos[0])
-        state = learner.init_state(cfg, reacher, jax.random.PRNGKey(3))
-        state, ep = p.rollout(state)
-        new, _, _, m = p.discriminator(state, ep)
+        new, _, _, m = jax.jit(p.discriminator)(state, ep)
         expert = expert_data.flat(expert_data.subsample(reacher_demos[0], cfg.expert_subsample))
         after[mode] = _mean_rewards(cfg, learner.make_nets(cfg, reacher), new, new.disc, ep, expert)
         if mode != "none":

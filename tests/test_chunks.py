@@ -70,7 +70,7 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
     cfg = Config(env="reacher", num_envs=8, value_steps=2, sampler="episodes", min_total_sa=0)
     sliced = dataclasses.replace(cfg, chunk_samples=8 * 10)  # 5 slices of 10 steps
     whole, part = (learner.make_phases(c, reacher, reacher_demos[0]) for c in (cfg, sliced))
-    s, ep = whole.rollout(learner.init_state(cfg, reacher, jax.random.PRNGKey(3)))
+    s, ep = jax.jit(whole.rollout)(learner.init_state(cfg, reacher, jax.random.PRNGKey(3)))
     s, cost, rewards, _ = whole.discriminator(s, ep)
     (va, adv, _), (vb, _, _) = whole.value(s, ep, rewards), part.value(s, ep, rewards)
     for x, y in zip(jax.tree.leaves(va.value), jax.tree.leaves(vb.value), strict=True):
@@ -80,7 +80,7 @@ def test_sliced_passes_match_the_whole_batch(reacher, reacher_demos):
         c = dataclasses.replace(cfg, nu_init=None, lambda_cvar=0.5, disc_cvar_grad=mode)
         d1, d5 = (learner.make_phases(dataclasses.replace(c, chunk_samples=k), reacher,
                                       reacher_demos[0]) for k in (1 << 20, 80))
-        s1, ep1 = d1.rollout(learner.init_state(c, reacher, jax.random.PRNGKey(3)))
+        s1, ep1 = jax.jit(d1.rollout)(learner.init_state(c, reacher, jax.random.PRNGKey(3)))
         # ν₀ is one of the R's; off the tie, rounding cannot move that R across ν.
         s1 = s1.replace(nu=s1.nu - 0.01)
         (da, _, _, ma), (db, _, _, mb) = d1.discriminator(s1, ep1), d5.discriminator(s1, ep1)
@@ -129,7 +129,7 @@ def test_hopper_passes_skip_the_padding_and_match_the_whole_batch(hopper):
     d, _ = demonstrations.load(demonstrations.shipped_path("hopper"), "hopper")
     whole, part = (learner.make_phases(c, hopper, d)
                    for c in (cfg, dataclasses.replace(cfg, time_slices=None)))
-    s, ep = whole.rollout(learner.init_state(cfg, hopper, jax.random.PRNGKey(3)))
+    s, ep = jax.jit(whole.rollout)(learner.init_state(cfg, hopper, jax.random.PRNGKey(3)))
     assert int(chunks.live(ep.mask, 10)) < 5
     (sa, _, ra, ma), (sb, _, _, mb) = whole.discriminator(s, ep), part.discriminator(s, ep)
     np.testing.assert_allclose(ma["train/disc_loss"], mb["train/disc_loss"], rtol=1e-5)
