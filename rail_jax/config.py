@@ -83,6 +83,9 @@ class Config:
         "param", "param: a state-independent log-std vector, as the authors' code "
         "(openai/imitation's GaussianPolicy) has; network: the 2·Da outputs the paper's §4 "
         "describes", choices=("network", "param"))
+    policy_log_std_init: float = option(
+        0.0, "the policy's initial log-std (openai/imitation's init_logstdev, 0 there); "
+        "policy_std=network: an offset of its log-std output")
     action_squash: str = option(
         "clip", "how the Gaussian sample a reaches the env's box: clip: env and D get a clipped; "
         "tanh: the env gets tanh(a), D sees a and the demonstrations' atanh (docs/imitation.md)",

@@ -58,7 +58,7 @@ class Nets(NamedTuple):
 def make_nets(cfg: Config, env) -> Nets:
     hidden = (cfg.hidden, cfg.hidden)
     o, a = envs.observation_size(env), env.action_size
-    return Nets(networks.make_policy(o, a, hidden, cfg.policy_std),
+    return Nets(networks.make_policy(o, a, hidden, cfg.policy_std, cfg.policy_log_std_init),
                 networks.make_value(o, hidden),
                 networks.make_discriminator(o, a, hidden, cfg.disc_input_norm))
 

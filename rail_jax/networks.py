@@ -27,11 +27,13 @@ def _mlp(out_size: int, hidden: Sequence[int]) -> linen.Module:
     return brax_networks.MLP(layer_sizes=list(hidden) + [out_size], activation=linen.tanh)
 
 
-def make_policy(obs_size: int, act_size: int, hidden: Sequence[int], std: str) -> Network:
+def make_policy(obs_size: int, act_size: int, hidden: Sequence[int], std: str,
+                log_std_init: float = 0.0) -> Network:
     """Gaussian policy; `apply` returns (mean, log_std), each [..., act_size].
 
     std="network": the MLP outputs mean and log-std (2·act_size outputs, as the paper's §4
-    describes). std="param": a state-independent log-std vector, as in openai/imitation.
+    describes), the latter offset by log_std_init. std="param": a state-independent log-std
+    vector, as in openai/imitation, starting at log_std_init (its init_logstdev, 0 there).
     """
     if std not in ("network", "param"):
         raise ValueError(f"policy_std must be 'network' or 'param', got {std!r}")
@@ -41,13 +43,13 @@ def make_policy(obs_size: int, act_size: int, hidden: Sequence[int], std: str) -
     def init(key):
         params = {"mlp": mlp.init(key, jnp.zeros((1, obs_size)))}
         if std == "param":
-            params["log_std"] = jnp.zeros((act_size,))
+            params["log_std"] = jnp.full((act_size,), log_std_init, jnp.float32)
         return params
 
     def apply(norm, params, obs):
         h = mlp.apply(params["mlp"], running_statistics.normalize(obs, norm))
         if std == "network":
-            return h[..., :act_size], h[..., act_size:]
+            return h[..., :act_size], h[..., act_size:] + log_std_init
         return h, jnp.broadcast_to(params["log_std"], h.shape)
 
     return Network(init, apply)

@@ -65,3 +65,22 @@ def test_trpo_step_lands_on_the_kl_boundary():
     assert bool(info.accepted) and float(info.improvement) > 0
     # The natural-gradient step is scaled to the boundary of the quadratic model of the KL.
     assert int(info.backtracks) <= 2 and 0.002 < float(info.kl) <= 0.01
+
+
+def test_policy_log_std_starts_where_asked_in_both_parameterizations():
+    obs = jax.random.normal(jax.random.PRNGKey(1), (5, 3))
+    norm = type("Norm", (), {"mean": jnp.zeros(3), "std": jnp.ones(3)})()
+    for std in ("param", "network"):
+        base, shifted = (networks.make_policy(3, 2, (4,), std, log_std_init=v) for v in (0.0, -1.5))
+        params = base.init(jax.random.PRNGKey(0))
+        mean0, log_std0 = base.apply(norm, params, obs)
+        if std == "param":
+            params1 = shifted.init(jax.random.PRNGKey(0))
+            np.testing.assert_array_equal(params1["log_std"], -1.5)
+            np.testing.assert_array_equal(params1["mlp"]["params"]["hidden_0"]["kernel"],
+                                          params["mlp"]["params"]["hidden_0"]["kernel"])
+        else:
+            params1 = params  # the same weights: the start moves by the offset alone
+        mean1, log_std1 = shifted.apply(norm, params1, obs)
+        np.testing.assert_array_equal(mean1, mean0)
+        np.testing.assert_allclose(log_std1, log_std0 - 1.5, rtol=0, atol=1e-6)
