@@ -2,7 +2,8 @@
 process, on the same env and batch (rail_jax.speed says what each figure measures).
 
     python -m rail_jax.bench env=hopper num_envs=256,1024,4096 [iterations=3] [sweep_members=16]
-        [max_sweep_envs=16384] [ppo=true] [phases=true] [out=experiments/results/bench-hopper.json]
+        [max_sweep_envs=16384] [ppo=true] [phases=true] [scaling=true]
+        [out=experiments/results/bench-hopper.json]
 
 Each batch size's record is written to `out` after each part (replacing one of the same batch
 size and card), so a run cut short keeps what it measured and one file can gather several
@@ -33,6 +34,8 @@ class Args:
     max_sweep_envs: int = option(16384, "cap on members × num_envs", check=at_least(1))
     ppo: bool = option(True, "also measure brax's PPO trainer")
     phases: bool = option(True, "also time the phases of a train step")
+    scaling: bool = option(True, "with several devices visible, also time one run and the "
+                           "sweep on 1, 2, 4, ... of them")
     out: str | None = option(None, "the results file; none: experiments/results/bench-ENV.json")
 
 
@@ -53,7 +56,7 @@ def main(argv: list[str]) -> int:
             for b in a.num_envs:
                 print(f"num_envs={b}", flush=True)
                 measure(a.env, b, a.iterations, a.sweep_members, a.max_sweep_envs, a.ppo, a.phases,
-                        report=lambda rec: _add_run(out, a.env, {**rec, **meta}))
+                        a.scaling, report=lambda rec: _add_run(out, a.env, {**rec, **meta}))
     except KeyboardInterrupt as e:
         print(f"interrupted: {out} keeps the records measured so far", file=sys.stderr)
         return exit_code(e)

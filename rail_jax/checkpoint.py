@@ -5,13 +5,23 @@ from __future__ import annotations
 from pathlib import Path
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
+from brax.training.types import UInt64
 
 
 def manager(run_dir: str | Path, max_to_keep: int = 3) -> ocp.CheckpointManager:
+    """The checkpoints of a run directory. Over several processes each process's manager is its
+    own (orbax would otherwise wait for all at every save and restore): process 0 saves the
+    gathered state, any process restores it."""
+    me = jax.process_index()
+    alone = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
     return ocp.CheckpointManager(
         Path(run_dir).absolute() / "checkpoints",
-        options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
+        options=ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep, create=True,
+            multiprocessing_options=(alone if jax.process_count() > 1
+                                     else ocp.options.MultiprocessingOptions())),
     )
 
 
@@ -27,8 +37,18 @@ def _with_empty(tree, like):
                         else y, tree, like, is_leaf=lambda y: y is None)
 
 
+def _numpy(tree):
+    """`tree`'s leaves as numpy arrays. brax's UInt64 (a normalizer's count) turns whatever it
+    is given into jax.Arrays, which orbax refuses to save from one process of several, so
+    its nodes become dicts of the same fields: the same tree on disk."""
+    return jax.tree.map(lambda x: {"hi": np.asarray(x.hi), "lo": np.asarray(x.lo)}
+                        if isinstance(x, UInt64) else np.asarray(x), tree,
+                        is_leaf=lambda x: isinstance(x, UInt64))
+
+
 def save(mngr: ocp.CheckpointManager, step: int, state) -> None:
-    mngr.save(step, args=ocp.args.StandardSave(_without_empty(state)))
+    """Saves a state (held on the host, or on this process's devices)."""
+    mngr.save(step, args=ocp.args.StandardSave(_without_empty(_numpy(state))))
     mngr.wait_until_finished()
 
 
@@ -57,7 +77,7 @@ def restore(run_dir: str | Path, like, step: int | None = None):
                                     f"(it holds {sorted(mngr.all_steps())})")
         # Without a sharding orbax takes the saved one, which fails on another platform (a
         # GPU run's checkpoints restored on a CPU: "Topology mismatch"); jax.eval_shape has none.
-        here = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
             x.shape, x.dtype, sharding=getattr(x, "sharding", None) or here), like)
         restored = mngr.restore(step, args=ocp.args.StandardRestore(_without_empty(abstract)))

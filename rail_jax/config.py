@@ -10,7 +10,7 @@ import dataclasses
 from rail_jax import envs, options
 from rail_jax.options import ConfigError, above, at_least, check, option, parse, within
 
-__all__ = ["Config", "ConfigError", "from_dict", "parse_overrides", "to_dict", "validate"]
+__all__ = ["Config", "ConfigError", "from_dict", "parse_overrides", "record", "to_dict", "validate"]
 
 POSITIVE, NON_NEGATIVE = at_least(1), at_least(0)
 
@@ -92,7 +92,9 @@ class Config:
         choices=("clip", "tanh"))
     policy_ent_coef: float = option(0.0, "entropy bonus of the policy step", check=at_least(0))
     hidden: int = option(100, "width of both hidden layers of every network", check=POSITIVE)
-    disc_lr: float = option(0.01, "the discriminator's Adam step size", check=above(0))
+    disc_lr: float | None = option(
+        None, "the discriminator's Adam step size; none: the task's (openai/imitation's 0.01, "
+        "but humanoid 0.0001: docs/imitation.md)", check=above(0))
     disc_steps: int = option(1, "discriminator Adam steps an iteration", check=POSITIVE)
     disc_ent_coef: float = option(0.001, "the discriminator's entropy bonus", check=at_least(0))
     disc_cvar_grad: str = option(
@@ -104,8 +106,17 @@ class Config:
     value_steps: int = option(5, "value Adam steps an iteration", check=NON_NEGATIVE)
     checkpoint_every: int = option(50, "iterations between checkpoints (and at the end)",
                                    check=POSITIVE)
-    devices: int | None = option(None, "local devices a sweep spreads its members over, or a run "
-                                 "its envs; none: every visible one", check=POSITIVE)
+    devices: int | None = option(None, "devices a sweep spreads its members over, or a run its "
+                                 "envs; none: every visible one (of every process)", check=POSITIVE)
+    coordinator: str | None = option(
+        None, "HOST:PORT of process 0, for one run or sweep over several processes or hosts "
+        "(jax.distributed); auto: jax's detection of a cluster (SLURM, Open MPI, ...); none: "
+        "one process")
+    num_processes: int | None = option(None, "with coordinator=HOST:PORT: the processes in all",
+                                       check=POSITIVE)
+    process_id: int | None = option(None, "with coordinator=HOST:PORT: this process's index, "
+                                    "0 (the one that writes the run directory) first",
+                                    check=NON_NEGATIVE)
     tensorboard: bool = option(True, "also write every iteration's metrics as TensorBoard "
                                "events (out/tensorboard/; tensorboard --logdir out)")
     rollout_stop_early: bool = option(True, "episodes: stop simulating once every episode "
@@ -133,6 +144,7 @@ class Config:
             segment_steps=(-(-t.batch_pairs // num_envs) if self.segment_steps is None
                            else self.segment_steps),
             lambda_cvar=t.lambda_cvar if self.lambda_cvar is None else self.lambda_cvar,
+            disc_lr=t.disc_lr if self.disc_lr is None else self.disc_lr,
             iterations=t.iterations if self.iterations is None else self.iterations,
             expert_trajectories=(t.expert_trajectories if self.expert_trajectories is None
                                  else self.expert_trajectories),
@@ -145,6 +157,15 @@ def validate(cfg: Config) -> Config:
     """Checks choices, ranges and the settings that exclude each other; raises ConfigError
     naming the key."""
     check(cfg)
+    if cfg.coordinator is None and (cfg.num_processes is not None or cfg.process_id is not None):
+        raise ConfigError("num_processes: a run over several processes needs coordinator=HOST:PORT")
+    if cfg.coordinator not in (None, "auto"):
+        if cfg.num_processes is None or cfg.process_id is None:
+            raise ConfigError("coordinator: with HOST:PORT, give num_processes= and process_id= "
+                              "too (or coordinator=auto on a cluster jax detects)")
+        if cfg.process_id >= cfg.num_processes:
+            raise ConfigError(f"process_id: {cfg.process_id} is not below "
+                              f"num_processes={cfg.num_processes}")
     if cfg.sampler == "segments" and cfg.disc_cvar_grad == "paper":
         raise ConfigError("disc_cvar_grad: 'paper' (Appendix A.1) needs whole trajectories in "
                           "the batch; use sampler=episodes, or disc_cvar_grad=exact")
@@ -178,5 +199,18 @@ _BEFORE_KEY = {"sampler": "episodes", "segment_steps": None, "expert_subsample":
                "action_squash": "clip"}
 
 
+# Where a command ran, not what it trains: config.json records the devices and processes a run
+# used, and the launch settings; none is read back, so a resumed run (whose checkpoints move
+# between placements) is placed anew.
+PLACEMENT = ("devices", "processes", "coordinator", "num_processes", "process_id")
+
+
+def record(cfg: Config, devices: int, processes: int) -> dict:
+    """What config.json holds: every setting, with the device and process counts used."""
+    return {**to_dict(cfg), "devices": devices, "processes": processes}
+
+
 def from_dict(d: dict) -> Config:
-    return validate(Config(**{**_BEFORE_KEY, **d}))
+    """A config.json's (or sweep.json's) config; its placement is left at the defaults."""
+    return validate(Config(**{**_BEFORE_KEY, **{k: v for k, v in d.items()
+                                                if k not in PLACEMENT}}))

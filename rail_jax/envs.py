@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 
@@ -26,6 +27,9 @@ class Task:
     # GPU, latency-bound, takes longer an iteration (see README, "Batch and sampler").
     num_envs: int = 256
     batch_pairs: int = 50_000  # openai/imitation's min_total_sa
+    # the discriminator's Adam step size: openai/imitation's 0.01 unless a slower
+    # discriminator measurably imitates better (docs/imitation.md)
+    disc_lr: float = 0.01
 
 
 # Table 1 of the paper: training iterations, expert trajectories, lambda_CVaR.
@@ -39,8 +43,10 @@ TASKS: dict[str, Task] = {
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8)),
-    # Humanoid: 1,024 envs × 49 steps, so that Table 1's 1,500 iterations fit 15 minutes
-    "humanoid": Task("humanoid", 1000, 1500, 240, 0.75, num_envs=1024),
+    # Humanoid: 1,024 envs × 49 steps, so that Table 1's 1,500 iterations fit 15 minutes; at
+    # 0.01 its discriminator separates the policy's pairs from the expert's within 20
+    # iterations and the policy stalls near a return of 300
+    "humanoid": Task("humanoid", 1000, 1500, 240, 0.75, num_envs=1024, disc_lr=1e-4),
 }
 
 
@@ -60,12 +66,31 @@ def make(name: str):
     a task serves every caller, and what is derived from it (observation_size) is kept.
     """
     t = task(name)
-    env = brax_envs.get_environment(t.brax_name, backend="mjx")
+    with _models_on_this_process():
+        env = brax_envs.get_environment(t.brax_name, backend="mjx")
     if t.solver is not None:
         # brax's own envs set their solver the same way, on `sys` (see brax/envs/humanoid.py).
         env.sys = env.sys.tree_replace({"opt.iterations": t.solver[0],
                                         "opt.ls_iterations": t.solver[1]})
     return env
+
+
+@contextlib.contextmanager
+def _models_on_this_process():
+    """brax builds an env's model with mjx.put_model(mj), which places it on jax.devices()[0]:
+    over several processes (rail_jax.distributed), another process's device, which this one
+    cannot read. Within this, put_model places it on this process's first device."""
+    if jax.process_count() == 1:
+        yield
+        return
+    from mujoco import mjx
+
+    put = mjx.put_model
+    mjx.put_model = functools.partial(put, device=jax.local_devices()[0])
+    try:
+        yield
+    finally:
+        mjx.put_model = put
 
 
 @functools.cache

@@ -11,10 +11,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from rail_jax import checkpoint, rundir
+from rail_jax import checkpoint, distributed, rundir
 from rail_jax.config import Config
 from rail_jax.members import member
 from rail_jax.rundir import EXIT_NONFINITE, EXIT_SIGNAL, RunStopped, non_finite
@@ -32,22 +31,27 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
     progress_fn(iteration, metrics): floats for a single run, arrays over members for a sweep.
     Raises RunStopped after saving a checkpoint of the last good iteration: on SIGINT/SIGTERM
     (exit 130/143; a second signal stops at once), or when a guarded value of any member is not
-    finite (EXIT_NONFINITE; that iteration is logged but not saved)."""
-    start = int(np.asarray(states.iteration).reshape(-1)[0])
+    finite (EXIT_NONFINITE; that iteration is logged but not saved).
+
+    Over several processes (rail_jax.distributed) every process steps and takes the same
+    decisions, and process 0 alone writes the directories and calls progress_fn."""
+    start = int(np.asarray(distributed.to_host(states.iteration)).reshape(-1)[0])
     end = cfg.iterations if end is None else min(end, cfg.iterations)
+    writes = distributed.is_writer()
     t_call = time.time()
-    t0 = t_call - max(rundir.resume_log(d / "metrics.jsonl", start) for d in dirs)
-    steps_last = np.asarray(jax.device_get(states.env_steps), np.float64)
+    t0 = t_call - (max(rundir.resume_log(d / "metrics.jsonl", start) for d in dirs) if writes else 0.0)
+    steps_last = np.asarray(distributed.to_host(states.env_steps), np.float64)
     t_last, steps_last = t_call, steps_last[:len(dirs)] if stacked else steps_last
-    mngrs = [checkpoint.manager(d) for d in dirs]  # after any restore: a manager caches its steps
-    logs = [open(d / "metrics.jsonl", "a") for d in dirs]
-    boards = [_board(d) for d in dirs] if cfg.tensorboard else []
+    # after any restore: a manager caches its steps
+    mngrs = [checkpoint.manager(d) for d in dirs] if writes else []
+    logs = [open(d / "metrics.jsonl", "a") for d in dirs] if writes else []
+    boards = [_board(d) for d in dirs] if cfg.tensorboard and writes else []
     saved = start if resumed else None  # the newest iteration checkpointed
 
     def save(i, s):
         # one transfer of the whole state: one per member and leaf is slower, for a large
         # sweep by many seconds a checkpoint
-        host = jax.device_get(s)
+        host = distributed.to_host(s)
         for k, mngr in enumerate(mngrs):
             checkpoint.save(mngr, i, member(host, k) if stacked else host)
 
@@ -57,7 +61,7 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
             for it in range(start + 1, end + 1):
                 good = states
                 states, m = step(states)
-                m = {k: np.asarray(v, np.float64) for k, v in jax.device_get(m).items()}
+                m = {k: np.asarray(v, np.float64) for k, v in distributed.to_host(m).items()}
                 if stacked:  # the members of dirs, less any padding of the device split
                     m = {k: v[:len(dirs)] for k, v in m.items()}
                 now = time.time()
@@ -82,13 +86,18 @@ def train(cfg: Config, dirs: list[Path], states, step, *, stacked: bool, resumed
                                      f"{it}{where}; stopped without saving it (the newest "
                                      f"checkpoint is iteration {it - 1}); metrics.jsonl has the "
                                      f"iterations before")
-                stop = it == end or max_seconds is not None and now - t_call > max_seconds
-                if it % cfg.checkpoint_every == 0 or stop or signals.received:
+                late = max_seconds is not None and now - t_call > max_seconds
+                # a signal or the time limit seen by any process stops all
+                received = distributed.agree(int(signals.received or 0) * 2 + late)
+                signum, late = received // 2, bool(received % 2)
+                stop = it == end or late
+                if it % cfg.checkpoint_every == 0 or stop or signum:
                     save(it, states)
                     saved = it
-                progress_fn(it, {k: v if stacked else float(v) for k, v in m.items()})
-                if signals.received and it < cfg.iterations:
-                    raise RunStopped(EXIT_SIGNAL[signals.received],
+                if writes:
+                    progress_fn(it, {k: v if stacked else float(v) for k, v in m.items()})
+                if signum and it < cfg.iterations:
+                    raise RunStopped(EXIT_SIGNAL.get(signum, 130),
                                      f"interrupted at iteration {it}; continue with: "
                                      f"{resume_command}")
                 if stop:

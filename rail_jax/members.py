@@ -52,26 +52,48 @@ def stack(states: list):
     return jax.tree.map(lambda *x: jnp.stack(x), *states)
 
 
+def placed_devices(devices: int | None = None) -> list:
+    """The devices a run or sweep is spread over: the first `devices` of them (None: all). In a
+    run over several processes (rail_jax.distributed), every device of every process."""
+    every = jax.devices()
+    if jax.process_count() > 1:
+        if devices not in (None, len(every)):
+            raise ConfigError(f"devices: a run over {jax.process_count()} processes spreads over "
+                              f"every device of each ({len(every)}); leave devices= out")
+        return every
+    return every[:min(len(every) if devices is None else devices, len(every))]
+
+
 def spread(states, devices: int | None = None):
-    """Stacked states placed over `devices` local devices (None: all), members split along
+    """Stacked states placed over `devices` devices (placed_devices), members split along
     the mesh's one axis; XLA partitions the vmapped step the same way, so each device steps
     its own members and only the rollout's stop test (a psum over members) crosses devices.
     A member count that does not divide evenly is padded with copies of the last member,
     whose results are dropped. Returns (states, padding)."""
-    local = jax.local_devices()
-    n_dev = min(len(local) if devices is None else devices, len(local))
+    mesh_devices = placed_devices(devices)
+    n_dev = len(mesh_devices)
     n = int(np.asarray(states.iteration).shape[0])
     if n_dev <= 1:
         return states, 0
     pad = -n % n_dev
     if pad:
         states = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), states)
-    sharding = NamedSharding(Mesh(np.asarray(local[:n_dev]), (MEMBERS,)), PartitionSpec(MEMBERS))
-    return jax.device_put(states, sharding), pad
+    sharding = NamedSharding(Mesh(np.asarray(mesh_devices), (MEMBERS,)), PartitionSpec(MEMBERS))
+    return jax.device_put(_host_if_several_processes(states), sharding), pad
+
+
+def sweep_out_shardings(states):
+    """`jax.jit`'s out_shardings for the step of states placed by `spread`: states and metrics
+    stay split by member as they came in, so the step never compiles again for another layout;
+    None for states on one device."""
+    sharding = states.iteration.sharding
+    if not isinstance(sharding, NamedSharding):
+        return None
+    return jax.tree.map(lambda x: x.sharding, states), sharding
 
 
 def spread_envs(state, num_envs: int, devices: int | None = None):
-    """One run's state placed over `devices` local devices (None: all): the segments sampler's
+    """One run's state placed over `devices` devices (placed_devices): the segments sampler's
     env states split along the mesh's one axis, everything else replicated. With the returned
     `env_sharding` given to `learner.make_train_step` (fresh resets are split the same way, so
     the episodes samplers split too) and `out_shardings` to `jax.jit`, XLA partitions the step
@@ -81,17 +103,24 @@ def spread_envs(state, num_envs: int, devices: int | None = None):
     gradient and the batch's VaR/CVaR) becomes an all-reduce: the update is the one-device
     update of the whole batch, up to the order of float sums. Returns (state, env_sharding,
     out_shardings), the last two None on one device."""
-    local = jax.local_devices()
-    n_dev = min(len(local) if devices is None else devices, len(local))
+    mesh_devices = placed_devices(devices)
+    n_dev = len(mesh_devices)
     if n_dev <= 1:
         return state, None, None
     if num_envs % n_dev:
         raise ConfigError(f"num_envs={num_envs} does not split evenly over {n_dev} devices; "
                           f"set num_envs to a multiple of it, or devices=")
-    mesh = Mesh(np.asarray(local[:n_dev]), (ENVS,))
+    mesh = Mesh(np.asarray(mesh_devices), (ENVS,))
     env_sharding, replicated = NamedSharding(mesh, PartitionSpec(ENVS)), NamedSharding(mesh, PartitionSpec())
+    state = _host_if_several_processes(state)
     placed = jax.device_put(state, replicated)
     if state.sampler is not None:
         placed = placed.replace(sampler=jax.device_put(state.sampler, env_sharding))
     shardings = jax.tree.map(lambda x: x.sharding, placed)
     return placed, env_sharding, (shardings, replicated)
+
+
+def _host_if_several_processes(tree):
+    """Over several processes, a global array is made from host values (every process holds
+    the same ones), not from a local device's array."""
+    return jax.device_get(tree) if jax.process_count() > 1 else tree

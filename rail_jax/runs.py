@@ -21,17 +21,29 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import checkpoint, demonstrations, envs, learner, loop, options, provenance, rundir
-from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, to_dict
+from rail_jax import (
+    checkpoint,
+    demonstrations,
+    distributed,
+    envs,
+    learner,
+    loop,
+    options,
+    provenance,
+    rundir,
+)
+from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, record, to_dict
 from rail_jax.members import (
     Member,
     grid,
     init_states,
     make_step,
     member,
+    placed_devices,
     spread,
     spread_envs,
     stack,
+    sweep_out_shardings,
 )
 from rail_jax.options import at_least, option
 from rail_jax.rundir import write_atomic
@@ -96,7 +108,9 @@ def train_one(cfg: Config, expert: learner.Demos | None = None,
         progress_fn: Callable[[int, dict], None] | None = None) -> Path:
     """Trains to cfg.iterations, writing the run directory; returns its path. Raises RunStopped
     (after saving a checkpoint of the last good iteration) on SIGINT/SIGTERM or a non-finite
-    loss, KL, ν or parameter, and ConfigError if a resumed run's checkpoints do not restore."""
+    loss, KL, ν or parameter, and ConfigError if a resumed run's checkpoints do not restore.
+    Over several processes (cfg.coordinator) each calls it alike; process 0 writes."""
+    distributed.initialize(cfg)
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = demonstrations.for_config(cfg)
@@ -112,12 +126,14 @@ def train_one(cfg: Config, expert: learner.Demos | None = None,
         state = restored
     # before anything is written: an env count that does not split is refused
     state, env_sharding, out_shardings = spread_envs(state, cfg.num_envs, cfg.devices)
-    if cfg.resume is not None:
-        checkpoint.delete_after(out, at)  # skipped damaged ones; this run saves those anew
-    elif cfg.overwrite and out.is_dir():
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "config.json", json.dumps(to_dict(cfg), indent=2))
+    distributed.barrier("checked")  # every process restored and checked before one writes
+    if distributed.is_writer():
+        if cfg.resume is not None:
+            checkpoint.delete_after(out, at)  # skipped damaged ones; this run saves those anew
+        elif cfg.overwrite and out.is_dir():
+            shutil.rmtree(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "config.json", json.dumps(_record(cfg), indent=2))
 
     step = jax.jit(learner.make_train_step(cfg, env, expert, env_sharding=env_sharding),
                    out_shardings=out_shardings)
@@ -135,7 +151,10 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
     `until` at that iteration at the latest; either saves a checkpoint there and returns None
     if cfg.iterations is not reached (resume goes on). sweep.json lists each call's iterations
     with its card, commit (at its start) and `command`. Raises RunStopped, after a checkpoint
-    of the last good iteration, on SIGINT/SIGTERM or a non-finite value in any member."""
+    of the last good iteration, on SIGINT/SIGTERM or a non-finite value in any member. Over
+    several processes (cfg.coordinator) each calls it alike; process 0 writes, and the others
+    return None."""
+    distributed.initialize(cfg)
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = demonstrations.for_config(cfg)
@@ -143,19 +162,29 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
     dirs = [out / f"member-{i:02d}" for i in range(len(ms))]
     states = init_states(cfg, env, ms)
     if cfg.resume is not None:
-        states = _restore_members(states, dirs)
+        states, restored = _restore_members(states, dirs)
     start = int(states.iteration[0])
-    if cfg.resume is None and cfg.overwrite and out.is_dir():
-        shutil.rmtree(out)
-    for d, m in zip(dirs, ms, strict=True):
-        d.mkdir(parents=True, exist_ok=True)
-        member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed)
-        write_atomic(d / "config.json", json.dumps(to_dict(member_cfg), indent=2))
+    # before anything is written: a device count that cannot hold the sweep is refused
+    states, pad = spread(states, cfg.devices)
+    distributed.barrier("checked")  # every process restored and checked before one writes
+    writes = distributed.is_writer()
+    if writes:
+        if cfg.resume is not None:  # members one checkpoint ahead of the others
+            for d in dirs:
+                checkpoint.delete_after(d, restored)
+        elif cfg.overwrite and out.is_dir():
+            shutil.rmtree(out)
+        for d, m in zip(dirs, ms, strict=True):
+            d.mkdir(parents=True, exist_ok=True)
+            member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha,
+                                             seed=m.seed)
+            write_atomic(d / "config.json", json.dumps(_record(member_cfg), indent=2))
     meta_path = out / "sweep.json"
     segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
-    meta = {"config": to_dict(cfg), "members": [dataclasses.asdict(m) for m in ms],
+    meta = {"config": _record(cfg), "members": [dataclasses.asdict(m) for m in ms],
             "segments": segments}
-    write_atomic(meta_path, json.dumps(meta, indent=2))
+    if writes:
+        write_atomic(meta_path, json.dumps(meta, indent=2))
     # the commit that trains, read now: a result written later must not name a commit made
     # while it ran
     started = provenance.record(command or " ".join(sys.argv))
@@ -168,31 +197,30 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
                   f"{m['train/steps_per_s'].sum():>10,.0f} env steps/s | return {mean:9.2f}",
                   flush=True)
 
-    states, pad = spread(states, cfg.devices)
-    if pad and progress:
+    if pad and progress and writes:
         print(f"{len(ms)} members over {len(ms) + pad} slots on "
-              f"{min(cfg.devices or len(jax.local_devices()), len(jax.local_devices()))} "
-              f"devices: {pad} padding, dropped", flush=True)
+              f"{len(placed_devices(cfg.devices))} devices: {pad} padding, dropped", flush=True)
     try:
-        it = loop.train(cfg, dirs, states, jax.jit(make_step(cfg, env, expert)), stacked=True,
+        step = jax.jit(make_step(cfg, env, expert), out_shardings=sweep_out_shardings(states))
+        it = loop.train(cfg, dirs, states, step, stacked=True,
                         resumed=cfg.resume is not None, resume_command=f"python -m rail_jax.sweep "
                         f"resume={out}", progress_fn=show, end=until, max_seconds=max_seconds)
     finally:
-        saved = max(checkpoint.steps(dirs[0]), default=0)
+        saved = max(checkpoint.steps(dirs[0]), default=0) if writes else 0
         if saved > start:
             segments.append({**started, "iterations": f"{start + 1}-{saved}"})
             write_atomic(meta_path, json.dumps(meta, indent=2))
-    if it < cfg.iterations:
+    if it < cfg.iterations or not writes:
         return None
     final = [json.loads((d / "metrics.jsonl").read_text().splitlines()[-1]) for d in dirs]
     return write_summary(out, ms, {k: np.array([f[k] for f in final]) for k in final[0]})
 
 
 def _restore_members(states, dirs: list[Path]):
-    """Every member's checkpoint of the last iteration that all of them hold, stacked. A
-    command killed while it saved leaves some members one checkpoint ahead; those newer ones
-    are deleted, since the resumed run trains those iterations again and would save them
-    anew."""
+    """(every member's checkpoint of the last iteration that all of them hold, stacked; that
+    iteration). A command killed while it saved leaves some members one checkpoint ahead; the
+    caller deletes those newer ones, since the resumed run trains those iterations again and
+    saves them anew."""
     held = [checkpoint.steps(d) for d in dirs]
     if not all(held):
         raise ConfigError(f"resume: {dirs[[bool(h) for h in held].index(False)]} holds no checkpoint")
@@ -201,9 +229,12 @@ def _restore_members(states, dirs: list[Path]):
         raise ConfigError(f"resume: no iteration is checkpointed in every member of "
                           f"{dirs[0].parent}; start it anew with overwrite=true")
     step = max(common)
-    for d in dirs:
-        checkpoint.delete_after(d, step)
-    return stack([checkpoint.restore(d, member(states, i), step) for i, d in enumerate(dirs)])
+    return stack([checkpoint.restore(d, member(states, i), step) for i, d in enumerate(dirs)]), step
+
+
+def _record(cfg: Config) -> dict:
+    """config.json's content: cfg with the devices and processes this command runs on."""
+    return record(cfg, len(placed_devices(cfg.devices)), jax.process_count())
 
 
 def write_summary(out: Path, ms: list[Member], final: dict) -> dict:

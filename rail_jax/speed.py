@@ -10,6 +10,8 @@ Per batch size B it measures
 3. brax's PPO trainer with its published settings for the env (rail_jax.ppo), B envs;
 4. a K-member sweep (K = sweep_members, fewer where K × B would exceed max_sweep_envs), B envs
    each, against one member (sweep_members=0 leaves it out);
+5. with several devices visible, training against the device count (1, 2, 4, ...): one run
+   with its envs split over them, and the sweep spread over them;
 and the seconds of each phase of an iteration (each phase jitted alone), the train step's
 device memory (XLA's memory analysis of the compiled step) and the process's peak. Every timed
 call follows a warm-up call on inputs of the same types, so no compilation is timed.
@@ -62,16 +64,56 @@ def _memory_bytes(compiled) -> int | None:
                - m.alias_size_in_bytes)
 
 
-def _steps_per_s(step, state, iterations: int, steps_per_iteration: int):
+def _steps_per_s(step, state, iterations: int, steps_per_iteration: int, **jit):
     """(env steps/s over `iterations` whole calls after one warm-up, the compiled step's memory).
     A compiled step cannot recompile: fed a state of other types it raises instead."""
-    compiled = jax.jit(step).lower(state).compile()
+    compiled = jax.jit(step, **jit).lower(state).compile()
     (state, _), _ = _timed(compiled, state)
     total = 0.0
     for _ in range(iterations):
         (state, _), dt = _timed(compiled, state)
         total += dt
     return steps_per_iteration * iterations / total, _memory_bytes(compiled)
+
+
+def device_counts(visible: int) -> list[int]:
+    """1, 2, 4, ... up to `visible`, and `visible` itself."""
+    counts = [1 << i for i in range(visible.bit_length()) if 1 << i <= visible]
+    return counts + ([visible] if counts[-1] != visible else [])
+
+
+def scaling(cfg: Config, env, expert, iterations: int, sweep_members: int, per_iteration: int,
+            counts: list[int] | None = None) -> list[dict]:
+    """One run with its envs split over d devices and a sweep of `sweep_members` members spread
+    over them, for each d of `counts` (default device_counts of the visible devices): env
+    steps/s of each, the sweep's member-iterations/s, and both against d = 1. A count that
+    does not split num_envs is left out of the run's figures (None). `per_iteration`: the env
+    steps of one member's iteration."""
+    ms = members.grid([cfg.lambda_cvar], [cfg.alpha], list(range(sweep_members)))
+    rows = []
+    for d in counts or device_counts(len(jax.devices())):
+        row: dict = {"devices": d, "run_steps_per_s": None}
+        if cfg.num_envs % d == 0:
+            state = learner.init_state(cfg, env, jax.random.PRNGKey(cfg.seed))
+            state, env_sharding, out_shardings = members.spread_envs(state, cfg.num_envs, d)
+            step = learner.make_train_step(cfg, env, expert, env_sharding=env_sharding)
+            row["run_steps_per_s"] = _steps_per_s(step, state, iterations, per_iteration,
+                                                  out_shardings=out_shardings)[0]
+        if sweep_members:
+            states, pad = members.spread(members.init_states(cfg, env, ms), d)
+            # the padding's slots are simulated but not counted
+            sps = _steps_per_s(members.make_step(cfg, env, expert), states, iterations,
+                               sweep_members * per_iteration,
+                               out_shardings=members.sweep_out_shardings(states))[0]
+            row.update(sweep_members=sweep_members, sweep_padding=pad, sweep_steps_per_s=sps,
+                       sweep_member_iterations_per_s=sps / per_iteration)
+        rows.append(row)
+    for key in ("run_steps_per_s", "sweep_steps_per_s"):
+        base = rows[0].get(key)
+        for row in rows:
+            if base and row.get(key):
+                row[key.replace("steps_per_s", "speedup")] = row[key] / base
+    return rows
 
 
 def phase_seconds(cfg: Config, env, expert, iterations: int) -> dict:
@@ -133,7 +175,7 @@ def _with_ratios(rec: dict) -> dict:
 
 def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: int = 16,
             max_sweep_envs: int = 16384, with_ppo: bool = True, with_phases: bool = True,
-            report=lambda rec: None) -> dict:
+            with_scaling: bool = True, report=lambda rec: None) -> dict:
     """One record of the benchmark at batch size `num_envs` (see the module docstring);
     sweep_members=0 leaves the sweep out. `report` gets the record so far after each part, so
     a command cut short keeps what it measured; the parts run from the most to the least
@@ -178,4 +220,7 @@ def measure(env_name: str, num_envs: int, iterations: int = 3, sweep_members: in
         attempt("ppo_steps_per_s", lambda: ppo_steps_per_s(env_name, num_envs))
     if with_phases:
         attempt("phase_seconds", lambda: phase_seconds(cfg, env, expert, iterations))
+    if with_scaling and len(jax.devices()) > 1:
+        attempt("scaling", lambda: scaling(cfg, env, expert, iterations,
+                                           rec.get("sweep_members", 0), per_iteration))
     return _with_ratios(rec)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sys
 
-from rail_jax import demonstrations, options, rundir
+from rail_jax import demonstrations, distributed, options, rundir
 from rail_jax.config import Config, ConfigError
 from rail_jax.options import wants_help
 from rail_jax.rundir import RunStopped
@@ -30,6 +30,7 @@ def main(argv: list[str]) -> int:
         return 0
     try:
         cfg, ms = parse_sweep(argv)
+        distributed.initialize(cfg)  # before anything touches a device
         if cfg.resume is not None:
             rundir.check_iterations(cfg, done_iterations(cfg, len(ms)))
         expert = demonstrations.for_config(cfg) if cfg.reward == "gail" else None
@@ -44,7 +45,8 @@ def main(argv: list[str]) -> int:
         print("interrupted twice: stopped at once; continue from the newest checkpoint with: "
               f"python -m rail_jax.sweep resume={cfg.out}", file=sys.stderr)
         return rundir.exit_code(e)
-    print(f"results in {cfg.out}/ (member-NN/, summary.json, summary.md, summary.png)")
+    if distributed.is_writer():
+        print(f"results in {cfg.out}/ (member-NN/, summary.json, summary.md, summary.png)")
     return 0
 
 

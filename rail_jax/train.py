@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from rail_jax import demonstrations, rundir
+from rail_jax import demonstrations, distributed, rundir
 from rail_jax.config import ConfigError, help_text
 from rail_jax.options import wants_help
 from rail_jax.rundir import RunStopped
@@ -24,6 +24,7 @@ def main(argv: list[str]) -> int:
         return 0
     try:
         cfg = load_config(argv)
+        distributed.initialize(cfg)  # before anything touches a device
         if cfg.resume is not None:
             check_resume(cfg)
         # A bad expert file must fail before anything is written.
@@ -39,7 +40,8 @@ def main(argv: list[str]) -> int:
         print("interrupted twice: stopped at once; continue from the newest checkpoint with: "
               f"python -m rail_jax.train resume={cfg.out}", file=sys.stderr)
         return rundir.exit_code(e)
-    print(f"results in {out}/ (config.json, metrics.jsonl, checkpoints/)")
+    if distributed.is_writer():
+        print(f"results in {out}/ (config.json, metrics.jsonl, checkpoints/)")
     return 0
 
 

@@ -87,6 +87,12 @@ def test_options_split_takes_a_commands_own_keys():
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
     (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected true or false"),
+    (["num_processes=2", "process_id=0"], "num_processes: a run over several processes needs "
+     "coordinator=HOST:PORT"),
+    (["coordinator=localhost:1234"], "coordinator: with HOST:PORT, give num_processes= and "
+     "process_id="),
+    (["coordinator=localhost:1234", "num_processes=2", "process_id=2"], "process_id: 2 is not "
+     "below num_processes=2"),
 ])
 def test_bad_settings_exit_2_and_write_nothing(tmp_path, capsys, args, key):
     out = tmp_path / "run"
