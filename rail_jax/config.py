@@ -36,7 +36,7 @@ class Config:
         "beside it still winning)", choices=tuple(VARIANTS))
     nu_init: float | str | None = option(
         0.0, "ν's start: a number; uniform: drawn uniform in [0, 1) from the seed, as the "
-        "authors' code does; none: VaR_α of the first batch's costs R (see README)",
+        "authors' code does; none: VaR_α of the first batch's costs R (docs/choices.md)",
         check=(lambda v: not isinstance(v, str) or v == "uniform", "a number, none or uniform"))
     nu_scale_by_lambda: bool = option(False, "the authors' code's ν step, scaled by λ_CVaR")
     seed: int = option(0, "seed of the initial parameters and of every sampling key", check=NON_NEGATIVE)
@@ -100,7 +100,7 @@ class Config:
     disc_cvar_grad: str = option(
         "exact", "the discriminator's CVaR term: exact: autodiff of eq. 8's estimator; paper: "
         "Appendix A.1's gradient; authors: the authors' code's term, of the opposite sign "
-        "(see README); none: left out (an ablation)",
+        "(docs/choices.md); none: left out (an ablation)",
         choices=("exact", "paper", "authors", "none"))
     value_lr: float = option(0.001, "the value function's Adam step size", check=above(0))
     value_steps: int = option(5, "value Adam steps an iteration", check=NON_NEGATIVE)

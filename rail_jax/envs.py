@@ -24,7 +24,7 @@ class Task:
     falls: bool = True  # episodes end early when the body falls (Reacher and HalfCheetah never do)
     # the segments sampler's batch: num_envs envs, enough steps each for batch_pairs pairs.
     # Fewer envs make longer segments: fewer steps bootstrap from the critic at the cut, and the
-    # GPU, latency-bound, takes longer an iteration (see README, "Batch and sampler").
+    # GPU, latency-bound, takes longer an iteration (docs/choices.md, "Batch and sampler").
     num_envs: int = 256
     batch_pairs: int = 50_000  # openai/imitation's min_total_sa
     # the discriminator's Adam step size: openai/imitation's 0.01 unless a slower

@@ -32,7 +32,7 @@ from rail_jax import (
     provenance,
     rundir,
 )
-from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, record, to_dict
+from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, record
 from rail_jax.members import (
     Member,
     grid,
