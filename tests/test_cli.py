@@ -147,3 +147,11 @@ def test_end_to_end_and_resume(tmp_path):
     # wall time counts on across segments: iteration 3 adds only its own time to iteration 2's
     own = (lines[2]["train/env_steps"] - lines[1]["train/env_steps"]) / lines[2]["train/steps_per_s"]
     assert lines[2]["train/wall_s"] - lines[1]["train/wall_s"] == pytest.approx(own, abs=0.05)
+
+
+def test_disc_lr_takes_the_tasks_preset_unless_given():
+    from rail_jax.config import parse_overrides
+
+    assert Config(env="humanoid").resolved().disc_lr == 1e-4
+    assert Config(env="hopper").resolved().disc_lr == 0.01  # openai/imitation's
+    assert parse_overrides(["env=humanoid", "disc_lr=0.01"]).resolved().disc_lr == 0.01
