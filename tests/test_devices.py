@@ -49,13 +49,13 @@ def _two_processes(out: Path, module: str, *args) -> list[subprocess.CompletedPr
     return done
 
 
-def _equal_logs(a_rows: list[dict], b_rows: list[dict]) -> None:
+def _equal_logs(a_rows: list[dict], b_rows: list[dict], rtols=(1e-4, 1e-2)) -> None:
     """Equal up to float sums: every figure of the first iteration to 1e-4 relative, of the
     second to 1e-2, but its KL to 5e-2: that is the line search's landing point, the most
     sensitive figure (a 2.5e-5 difference in the first step's KL becomes 3.2e-2 in the
     second's for one seed of the two-process sweep, where its surrogate gain differs by
     7.5e-3 and every other figure by less than 1e-3)."""
-    for a, b, rtol in zip(a_rows, b_rows, (1e-4, 1e-2), strict=True):
+    for a, b, rtol in zip(a_rows, b_rows, rtols, strict=True):
         for k, v in a.items():
             if k not in ("train/wall_s", "train/steps_per_s"):
                 tol = 5e-2 if k == "train/kl" and rtol > 1e-4 else rtol
@@ -126,6 +126,12 @@ def test_a_run_over_four_devices_equals_one_device_and_its_checkpoints_move(tmp_
     assert c.config.coordinator is None and c.config.devices is None  # placement is not kept
     for x, y in zip(jax.tree.leaves(a.params.policy), jax.tree.leaves(c.params.policy), strict=True):
         np.testing.assert_allclose(y, x, rtol=1e-2, atol=1e-4)
+    # and resumes as two processes from that checkpoint, as the one-device run did over four
+    again = _two_processes(tmp_path / "two", "train", "num_envs=8", f"resume={tmp_path / 'two'}",
+                           "iterations=3")
+    assert [p.returncode for p in again] == [0, 0], again[0].stderr + again[1].stderr
+    assert [r["iteration"] for r in rows(tmp_path / "two")] == [1, 2, 3]
+    _equal_logs(rows(tmp_path / "one")[2:], rows(tmp_path / "two")[2:], rtols=(1e-2,))
     bad = _sweep(tmp_path / "odd", "num_envs=6", script=TRAIN)
     assert bad.returncode == 2 and "num_envs=6 does not split evenly over 4 devices" in bad.stderr
     assert not (tmp_path / "odd").exists()
