@@ -74,8 +74,10 @@ def disc_action(cfg: Config, ep: Episodes) -> jax.Array:
     return ep.action if cfg.action_squash == "tanh" else ep.env_action
 
 
-def _optimizers(cfg: Config):
-    return optax.adam(cfg.value_lr), optax.adam(cfg.disc_lr)
+def _optimizers(cfg: Config, disc_lr):
+    """The value net's and D's Adam; D's step size may be traced (a sweep's leaf): Adam's state
+    does not depend on it."""
+    return optax.adam(cfg.value_lr), optax.adam(disc_lr)
 
 
 def _nu_init(cfg: Config, key: jax.Array) -> jax.Array:
@@ -87,11 +89,13 @@ def _nu_init(cfg: Config, key: jax.Array) -> jax.Array:
     return jnp.asarray(0.0 if cfg.nu_init is None else cfg.nu_init, jnp.float32)
 
 
-def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -> TrainState:
-    """A fresh state; lambda_cvar/alpha default to the config's and may be traced (sweeps)."""
+def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None,
+               disc_lr=None) -> TrainState:
+    """A fresh state; lambda_cvar/alpha/disc_lr default to the config's and may be traced
+    (sweeps)."""
     cfg = cfg.resolved()
     nets = make_nets(cfg, env)
-    value_tx, disc_tx = _optimizers(cfg)
+    value_tx, disc_tx = _optimizers(cfg, cfg.disc_lr)
     key, kp, kv, kd = jax.random.split(key, 4)
     value, disc = nets.value.init(kv), nets.disc.init(kd)
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
@@ -101,7 +105,8 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None) -
         value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
         nu=_nu_init(cfg, key),
         hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
-                   alpha=f32(cfg.alpha if alpha is None else alpha)),
+                   alpha=f32(cfg.alpha if alpha is None else alpha),
+                   disc_lr=f32(cfg.disc_lr if disc_lr is None else disc_lr)),
         norm=running_statistics.init_state(jnp.zeros((o,), jnp.float32)),
         disc_norm=running_statistics.init_state(jnp.zeros((o + env.action_size,), jnp.float32)),
         sampler=init_segments(env, cfg.num_envs) if cfg.sampler == "segments" else None,
@@ -126,7 +131,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
     """Adam steps on −(eq. 3's objective + entropy bonus + λ·H_α(R(D), ν)) (Algorithm 1, line 5).
     The policy batch's terms are summed over `n_chunks` slices of time steps, the first `live`
     of them (see chunks.live)."""
-    _, disc_tx = _optimizers(cfg)
+    _, disc_tx = _optimizers(cfg, state.hp.disc_lr)
     e_obs, e_act, e_mask = expert
     discount = (cfg.gamma ** jnp.arange(ep.mask.shape[0], dtype=jnp.float32)[:, None]
                 if ep.step is None else cfg.gamma ** ep.step.astype(jnp.float32))
@@ -184,7 +189,7 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
 
 
 def _update_value(cfg, nets, state, ep: Episodes, time_frac, targets, n_chunks: int, live=None):
-    value_tx, _ = _optimizers(cfg)
+    value_tx, _ = _optimizers(cfg, state.hp.disc_lr)
     n = jnp.maximum(ep.mask.sum(), 1)
 
     def loss_fn(params):

@@ -1,6 +1,6 @@
-"""A population of runs trained as one program: λ_CVaR, α and the seed are traced leaves of
-each member's TrainState, so `jax.vmap(train_step)` steps every member at once; shape-setting
-settings (num_envs, episode length, network sizes) are shared."""
+"""A population of runs trained as one program: λ_CVaR, α, the discriminator's step size and
+the seed are traced leaves of each member's TrainState, so `jax.vmap(train_step)` steps every
+member at once; shape-setting settings (num_envs, episode length, network sizes) are shared."""
 
 from __future__ import annotations
 
@@ -24,17 +24,26 @@ class Member:
     lambda_cvar: float
     alpha: float
     seed: int
+    disc_lr: float | None = None  # None: the config's
 
 
-def grid(lambdas, alphas, seeds) -> list[Member]:
-    return [Member(lam, a, s) for lam, a, s in itertools.product(lambdas, alphas, seeds)]
+def grid(lambdas, alphas, seeds, disc_lrs=(None,)) -> list[Member]:
+    return [Member(lam, a, s, lr)
+            for lam, a, lr, s in itertools.product(lambdas, alphas, disc_lrs, seeds)]
+
+
+def member_config(cfg: Config, m: Member) -> Config:
+    """The config a member trains by, as if it were a run of its own."""
+    return dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed,
+                               disc_lr=cfg.disc_lr if m.disc_lr is None else m.disc_lr)
 
 
 def init_states(cfg: Config, env, ms: list[Member]):
+    cfg = cfg.resolved()
     keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in ms])
-    lams = jnp.array([m.lambda_cvar for m in ms], jnp.float32)
-    alphas = jnp.array([m.alpha for m in ms], jnp.float32)
-    return jax.vmap(lambda k, lam, a: learner.init_state(cfg, env, k, lam, a))(keys, lams, alphas)
+    leaves = [jnp.array([getattr(member_config(cfg, m), k) for m in ms], jnp.float32)
+              for k in ("lambda_cvar", "alpha", "disc_lr")]
+    return jax.vmap(lambda k, lam, a, lr: learner.init_state(cfg, env, k, lam, a, lr))(keys, *leaves)
 
 
 def make_step(cfg: Config, env, expert=None):

@@ -39,6 +39,7 @@ from rail_jax.members import (
     init_states,
     make_step,
     member,
+    member_config,
     placed_devices,
     spread,
     spread_envs,
@@ -176,9 +177,7 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
             shutil.rmtree(out)
         for d, m in zip(dirs, ms, strict=True):
             d.mkdir(parents=True, exist_ok=True)
-            member_cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha,
-                                             seed=m.seed)
-            write_atomic(d / "config.json", json.dumps(_record(member_cfg), indent=2))
+            write_atomic(d / "config.json", json.dumps(_record(member_config(cfg, m)), indent=2))
     meta_path = out / "sweep.json"
     segments = json.loads(meta_path.read_text()).get("segments", []) if cfg.resume else []
     meta = {"config": _record(cfg), "members": [dataclasses.asdict(m) for m in ms],
@@ -239,18 +238,20 @@ def _record(cfg: Config) -> dict:
 
 def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
     rows = []
-    for lam, alpha in dict.fromkeys((m.lambda_cvar, m.alpha) for m in ms):
-        idx = [i for i, m in enumerate(ms) if (m.lambda_cvar, m.alpha) == (lam, alpha)]
+    setting = lambda m: (m.lambda_cvar, m.alpha, m.disc_lr)  # noqa: E731
+    for lam, alpha, disc_lr in dict.fromkeys(map(setting, ms)):
+        idx = [i for i, m in enumerate(ms) if setting(m) == (lam, alpha, disc_lr)]
         ret, cv = final["train/return_mean"][idx], final["train/true_cost_cvar"][idx]
-        rows.append(dict(lambda_cvar=lam, alpha=alpha, seeds=[ms[i].seed for i in idx],
+        rows.append(dict(lambda_cvar=lam, alpha=alpha, disc_lr=disc_lr, seeds=[ms[i].seed for i in idx],
                          return_mean=float(ret.mean()), return_std=float(ret.std()),
                          cvar_mean=float(cv.mean()), cvar_std=float(cv.std())))
     summary = {"members": [dataclasses.asdict(m) for m in ms], "rows": rows}
     write_atomic(out / "summary.json", json.dumps(summary, indent=2))
-    lines = ["| λ_CVaR | α | seeds | final mean return | final CVaR_α of true cost |",
-             "| --- | --- | --- | --- | --- |"]
-    lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {len(r['seeds'])} | {r['return_mean']:.2f} ± "
-              f"{r['return_std']:.2f} | {r['cvar_mean']:.2f} ± {r['cvar_std']:.2f} |" for r in rows]
+    lines = ["| λ_CVaR | α | disc_lr | seeds | final mean return | final CVaR_α of true cost |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {r['disc_lr']} | {len(r['seeds'])} | "
+              f"{r['return_mean']:.2f} ± {r['return_std']:.2f} | {r['cvar_mean']:.2f} ± "
+              f"{r['cvar_std']:.2f} |" for r in rows]
     write_atomic(out / "summary.md", "\n".join(lines) + "\n")
     _plot_summary(out / "summary.png", rows)
     return summary
@@ -263,12 +264,14 @@ def _plot_summary(path: Path, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for alpha in dict.fromkeys(r["alpha"] for r in rows):
-        sel = [r for r in rows if r["alpha"] == alpha]
+    several_lrs = len({r["disc_lr"] for r in rows}) > 1
+    for alpha, disc_lr in dict.fromkeys((r["alpha"], r["disc_lr"]) for r in rows):
+        sel = [r for r in rows if (r["alpha"], r["disc_lr"]) == (alpha, disc_lr)]
         lam = [r["lambda_cvar"] for r in sel]
+        label = f"α={alpha}" + (f", disc_lr={disc_lr}" if several_lrs else "")
         for ax, key in zip(axes, ("return", "cvar"), strict=True):
             ax.errorbar(lam, [r[f"{key}_mean"] for r in sel], yerr=[r[f"{key}_std"] for r in sel],
-                        marker="o", capsize=3, label=f"α={alpha}")
+                        marker="o", capsize=3, label=label)
     axes[0].set(xlabel="λ_CVaR", ylabel="final mean true return")
     axes[1].set(xlabel="λ_CVaR", ylabel="final CVaR_α of true cost")
     axes[1].legend()
@@ -284,7 +287,11 @@ class Grid:
         check=at_least(0))
     alpha: tuple[float, ...] | None = option(None, "α of the members, comma-separated; none: 0.9",
                                              check=options.within(0, 1))
-    seeds: int = option(1, "seeds of each (λ_CVaR, α): seed, seed+1, ...", check=at_least(1))
+    disc_lr: tuple[float, ...] | None = option(
+        None, "the discriminator's Adam step sizes of the members, comma-separated; none: the "
+        "task's preset", check=options.above(0))
+    seeds: int = option(1, "seeds of each (λ_CVaR, α, disc_lr): seed, seed+1, ...",
+                        check=at_least(1))
 
 
 def _resumed_sweep(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
@@ -318,4 +325,5 @@ def parse_sweep(argv: list[str]) -> tuple[Config, list[Member]]:
         cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     rundir.check_out(Path(cfg.out), cfg.overwrite)
     seeds = [cfg.seed + i for i in range(g.seeds)]
-    return cfg, grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds)
+    return cfg, grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds,
+                     g.disc_lr or [cfg.disc_lr])

@@ -15,6 +15,7 @@ class HParams:
 
     lambda_cvar: jax.Array
     alpha: jax.Array
+    disc_lr: jax.Array  # the discriminator's Adam step size
 
 
 @struct.dataclass

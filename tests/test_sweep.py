@@ -13,18 +13,26 @@ CFG = Config(env="reacher", num_envs=4, segment_steps=30, iterations=2, value_st
 
 
 def test_sweep_equals_separate_runs(tmp_path, reacher, reacher_demos):
+    """Members that differ in λ_CVaR, seed and the discriminator's step size, each against a
+    run of its own configured by disc_lr= (the step size reaching D through the config, not a
+    sweep's traced leaf)."""
     demos = reacher_demos[0]
-    ms = members.grid([0.0, 0.5], [0.9], [0, 1])
+    ms = [members.Member(0.0, 0.9, 0, 0.01), members.Member(0.0, 0.9, 1, 0.001),
+          members.Member(0.5, 0.9, 0, 0.001), members.Member(0.5, 0.9, 1, 0.01)]
     cfg = dataclasses.replace(CFG, out=str(tmp_path))
     summary = runs.train_sweep(cfg, ms, demos, progress=False)
-    assert len(summary["rows"]) == 2 and (tmp_path / "summary.png").is_file()
+    assert [r["disc_lr"] for r in summary["rows"]] == [0.01, 0.001, 0.001, 0.01]
+    assert (tmp_path / "summary.png").is_file()
+    assert json.loads((tmp_path / "member-01" / "config.json").read_text())["disc_lr"] == 0.001
     step = jax.jit(learner.make_train_step(CFG, reacher, demos))
     for i, m in enumerate(ms):
-        state = learner.init_state(CFG, reacher, jax.random.PRNGKey(m.seed), m.lambda_cvar, m.alpha)
+        alone = dataclasses.replace(CFG, lambda_cvar=m.lambda_cvar, disc_lr=m.disc_lr)
+        state = learner.init_state(alone, reacher, jax.random.PRNGKey(m.seed))
         for _ in range(2):
             state, metrics = step(state)
         rows = [json.loads(x) for x in (tmp_path / f"member-{i:02d}" / "metrics.jsonl").open()]
-        for key in ("train/return_mean", "train/kl", "train/nu", "train/true_cost_cvar"):
+        for key in ("train/return_mean", "train/kl", "train/nu", "train/true_cost_cvar",
+                    "train/disc_loss"):
             np.testing.assert_allclose(rows[-1][key], float(metrics[key]), rtol=1e-3, atol=1e-4,
                                        err_msg=f"member {i} {key}")
 
@@ -50,6 +58,18 @@ def test_sweep_cli_errors(capsys):
     assert "lambda_cvar: must be >= 0" in capsys.readouterr().err
     assert sweep.main(["seeds=0"]) == 2
     assert "seeds: must be >= 1" in capsys.readouterr().err
+    assert sweep.main(["disc_lr=0.01,0"]) == 2
+    assert "disc_lr: must be > 0" in capsys.readouterr().err
+
+
+def test_sweep_grid_crosses_disc_lr_with_the_other_settings(tmp_path):
+    cfg, ms = runs.parse_sweep(["env=walker2d", "lambda_cvar=0,0.25", "disc_lr=0.01,0.0001",
+                                "seeds=2", f"out={tmp_path / 'new'}"])
+    assert [(m.lambda_cvar, m.disc_lr, m.seed) for m in ms] == [
+        (lam, lr, s) for lam in (0.0, 0.25) for lr in (0.01, 0.0001) for s in (0, 1)]
+    # without disc_lr=, every member takes the task's preset
+    _, ms = runs.parse_sweep(["env=walker2d", "lambda_cvar=0", f"out={tmp_path / 'new'}"])
+    assert [m.disc_lr for m in ms] == [1e-4]
 
 
 def test_sweep_resumes_each_member_and_members_evaluate(tmp_path, reacher_demos, monkeypatch):
