@@ -5,10 +5,12 @@ import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rail_jax import demonstrations, demos, expert, policies
+from rail_jax import demonstrations, demos, envs, expert, policies
+from rail_jax.demonstrations import SHIPPED
 
 TINY = dict(num_envs=4, batch_size=8, num_minibatches=2, unroll_length=5, num_timesteps=2000)
 
@@ -109,3 +111,15 @@ def test_recipe_regenerates_demos_once_and_deterministically(ppo_expert, tmp_pat
     (shipped / "reacher" / "demos.json").write_text("{}")
     with pytest.raises(demonstrations.DemoError, match="not a recipe"):
         demonstrations.shipped_path("reacher")
+
+
+@pytest.mark.parametrize("name", [n for n in envs.TASKS if (SHIPPED / n / "config.json").is_file()])
+def test_every_shipped_trainstate_expert_loads_and_acts(name):
+    """A shipped expert that is a rail_jax run (Hopper's: TRPO on the true reward) restores into
+    today's TrainState, which a change to the state's tree breaks (orbax restores no other
+    structure), and acts in its env's action space. The brax-PPO experts' format is brax's."""
+    agent = policies.load(SHIPPED / name)
+    assert agent.env_name == name
+    obs = jnp.zeros((2, envs.observation_size(agent.env)), jnp.float32)
+    action, _, _ = agent.act_fn(True)(obs, jax.random.PRNGKey(0))
+    assert action.shape == (2, agent.env.action_size) and bool(jnp.isfinite(action).all())
