@@ -42,7 +42,10 @@ TASKS: dict[str, Task] = {
     "reacher": Task("reacher", 50, 200, 18, 0.25, falls=False, num_envs=1000),
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
-    "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8)),
+    # Walker2d: at 0.01 its discriminator's batch accuracy passes 0.95 and the walkers fall
+    # early (55 % of the expert's return over 5 seeds at iteration 450, against 85 % at 1e-4);
+    # its iteration is the physics' latency, so 1,024 envs cost about what 256 do
+    "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8), num_envs=1024, disc_lr=1e-4),
     # Humanoid: 1,024 envs × 49 steps, so that Table 1's 1,500 iterations fit 15 minutes; at
     # 0.01 its discriminator separates the policy's pairs from the expert's within 20
     # iterations and the policy stalls near a return of 300
