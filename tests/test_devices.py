@@ -88,15 +88,19 @@ def test_a_sweep_over_four_devices_equals_one_device(tmp_path):
     for a_member, b_member in zip(_logs(tmp_path / "one", n), _logs(tmp_path / "four", n), strict=True):
         _equal_logs(a_member, b_member)
     assert not (tmp_path / "four" / f"member-{n:02d}").exists()
-    # four members, one a device and no padding: each equals its twin among the six on one
-    # device (a sweep's members are independent runs)
-    even = _sweep(tmp_path / "even", "lambda_cvar=0,0.25", "seeds=2")
+    # eight members, two a device and no padding (the six's program, so compiled once): each
+    # of the six among them equals its twin on one device (a sweep's members are independent
+    # runs)
+    even = _sweep(tmp_path / "even", "lambda_cvar=0,0.25", "seeds=4")
     assert even.returncode == 0, even.stderr
     assert "padding" not in even.stdout
     ones = _logs(tmp_path / "one", n)
     twin = {_member(tmp_path / "one", i): ones[i] for i in range(n)}
-    for j, rows in enumerate(_logs(tmp_path / "even", 4)):
-        _equal_logs(twin[_member(tmp_path / "even", j)], rows)
+    pairs = [(twin[m], rows) for j, rows in enumerate(_logs(tmp_path / "even", 8))
+             if (m := _member(tmp_path / "even", j)) in twin]
+    assert len(pairs) == n
+    for a_rows, b_rows in pairs:
+        _equal_logs(a_rows, b_rows)
     # the same sweep as one program of two processes, three members each: equal too, and
     # written once, by process 0
     two = _two_processes(tmp_path / "two", "sweep", *grid)

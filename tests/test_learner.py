@@ -65,9 +65,10 @@ def test_rollout_masks_after_termination(hopper):
         a = 3.0 * jax.random.normal(key, (obs.shape[0], hopper.action_size))
         return a, a, jnp.zeros_like(a)
 
-    ep = jax.jit(lambda k: rollout(hopper, act, k, 16, 200))(jax.random.PRNGKey(0))
+    # the shape of test_stopping_early_gives_the_same_episodes' full loop: one compiled program
+    ep = jax.jit(lambda k: rollout(hopper, act, k, 16, 1000, False))(jax.random.PRNGKey(0))
     mask, term = np.asarray(ep.mask), np.asarray(ep.terminated)
-    assert term.sum() > 0, "random hopper episodes should fall within 200 steps"
+    assert term.sum() > 0, "random hopper episodes should fall within 1,000 steps"
     assert np.all(mask[1:] <= mask[:-1]), "a step follows only a step that happened"
     assert np.all(term.sum(0) <= 1) and np.all(term <= mask)
     lengths = mask.sum(0)
@@ -134,10 +135,11 @@ def test_sweep_members_stop_together(hopper):
         return a, a, jnp.zeros_like(a)
 
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
-    together = jax.vmap(lambda k: rollout(hopper, act, k, 8, 1000, True, "m"), axis_name="m")
+    # 16 envs: each member alone is test_stopping_early_gives_the_same_episodes' short loop
+    together = jax.vmap(lambda k: rollout(hopper, act, k, 16, 1000, True, "m"), axis_name="m")
     both = jax.jit(together)(keys)
     for i in range(2):
-        alone = jax.jit(lambda k: rollout(hopper, act, k, 8, 1000, True))(keys[i])
+        alone = jax.jit(lambda k: rollout(hopper, act, k, 16, 1000, True))(keys[i])
         np.testing.assert_array_equal(both.mask[i], alone.mask)
         np.testing.assert_allclose(both.reward[i], alone.reward, rtol=1e-4, atol=1e-4)
     loop = next(e for e in jax.make_jaxpr(together)(keys).eqns if e.primitive.name == "while")

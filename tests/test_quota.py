@@ -140,15 +140,18 @@ def test_quota_of_whole_episodes_trains_as_the_episode_batch(reacher, reacher_de
         np.testing.assert_allclose(mb[k], ma[k], rtol=1e-2, atol=1e-5, err_msg=k)
 
 
+# one config for both Hopper quota tests, so that they share the compiled train step
+QUOTA = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 40,
+               sampler="episodes")
+
+
 def test_quota_batches_hold_the_pairs_asked_for(hopper):
     """Hopper's random episodes end early: several a column, at least min_total_sa pairs, and
     the per-episode statistics count each of them once."""
-    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 60,
-                 sampler="episodes")
-    state = learner.init_state(cfg, hopper, jax.random.PRNGKey(0))
-    state, m = jax.jit(learner.make_train_step(cfg, hopper))(state)
-    assert float(m["train/env_steps"]) >= 240
-    assert float(m["train/episode_length"]) < 60, "several episodes an env"
+    state = learner.init_state(QUOTA, hopper, jax.random.PRNGKey(0))
+    state, m = jax.jit(learner.make_train_step(QUOTA, hopper))(state)
+    assert float(m["train/env_steps"]) >= 160
+    assert float(m["train/episode_length"]) < 40, "several episodes an env"
     assert np.isfinite([float(v) for v in m.values()]).all()
 
 
@@ -156,8 +159,7 @@ def test_sweep_members_of_a_quota_batch_train_as_alone(hopper):
     """Under a sweep's vmap the members' loops stop together and their resets share one test;
     each member's iteration is still its own."""
     from rail_jax import members
-    cfg = Config(env="hopper", reward="env", num_envs=4, value_steps=1, min_total_sa=4 * 40,
-                 sampler="episodes")
+    cfg = QUOTA
     ms = members.grid([0.0], [0.9], [0, 1])
     _, together = jax.jit(members.make_step(cfg, hopper))(members.init_states(cfg, hopper, ms))
     step = jax.jit(learner.make_train_step(cfg, hopper))
