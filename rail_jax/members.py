@@ -83,7 +83,7 @@ def spread(states, devices: int | None = None):
     n_dev = len(mesh_devices)
     n = int(np.asarray(states.iteration).shape[0])
     if n_dev <= 1:
-        return states, 0
+        return _committed(states, mesh_devices[0]), 0
     pad = -n % n_dev
     if pad:
         states = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), states)
@@ -115,7 +115,7 @@ def spread_envs(state, num_envs: int, devices: int | None = None):
     mesh_devices = placed_devices(devices)
     n_dev = len(mesh_devices)
     if n_dev <= 1:
-        return state, None, None
+        return _committed(state, mesh_devices[0]), None, None
     if num_envs % n_dev:
         raise ConfigError(f"num_envs={num_envs} does not split evenly over {n_dev} devices; "
                           f"set num_envs to a multiple of it, or devices=")
@@ -127,6 +127,14 @@ def spread_envs(state, num_envs: int, devices: int | None = None):
         placed = placed.replace(sampler=jax.device_put(state.sampler, env_sharding))
     shardings = jax.tree.map(lambda x: x.sharding, placed)
     return placed, env_sharding, (shardings, replicated)
+
+
+def _committed(tree, device):
+    """`tree` committed to `device`, every leaf. jit keys its programs by whether each argument
+    is committed: a fresh state is not, one restored from a checkpoint is (orbax places it),
+    and a step's outputs are when any input was, so without this a resumed run compiled its
+    step twice (restored, then stepped) and never hit the fresh run's cached program."""
+    return jax.device_put(tree, device)
 
 
 def _host_if_several_processes(tree):
