@@ -112,13 +112,10 @@ def spread_envs(state, num_envs: int, devices: int | None = None):
     gradient and the batch's VaR/CVaR) becomes an all-reduce: the update is the one-device
     update of the whole batch, up to the order of float sums. Returns (state, env_sharding,
     out_shardings), the last two None on one device."""
-    mesh_devices = placed_devices(devices)
+    mesh_devices = env_devices(num_envs, devices)
     n_dev = len(mesh_devices)
     if n_dev <= 1:
         return _committed(state, mesh_devices[0]), None, None
-    if num_envs % n_dev:
-        raise ConfigError(f"num_envs={num_envs} does not split evenly over {n_dev} devices; "
-                          f"set num_envs to a multiple of it, or devices=")
     mesh = Mesh(np.asarray(mesh_devices), (ENVS,))
     env_sharding, replicated = NamedSharding(mesh, PartitionSpec(ENVS)), NamedSharding(mesh, PartitionSpec())
     state = _host_if_several_processes(state)
@@ -127,6 +124,16 @@ def spread_envs(state, num_envs: int, devices: int | None = None):
         placed = placed.replace(sampler=jax.device_put(state.sampler, env_sharding))
     shardings = jax.tree.map(lambda x: x.sharding, placed)
     return placed, env_sharding, (shardings, replicated)
+
+
+def env_devices(num_envs: int, devices: int | None = None) -> list:
+    """The devices (placed_devices) a run's `num_envs` envs split over; ConfigError if they do
+    not split evenly. Cheap, so a run checks it before it builds its env and state."""
+    mesh_devices = placed_devices(devices)
+    if num_envs % len(mesh_devices):
+        raise ConfigError(f"num_envs={num_envs} does not split evenly over {len(mesh_devices)} "
+                          f"devices; set num_envs to a multiple of it, or devices=")
+    return mesh_devices
 
 
 def _committed(tree, device):

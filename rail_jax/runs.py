@@ -35,6 +35,7 @@ from rail_jax import (
 from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, record
 from rail_jax.members import (
     Member,
+    env_devices,
     grid,
     init_states,
     make_step,
@@ -112,6 +113,7 @@ def train_one(cfg: Config, expert: learner.Demos | None = None,
     loss, KL, ν or parameter, and ConfigError if a resumed run's checkpoints do not restore.
     Over several processes (cfg.coordinator) each calls it alike; process 0 writes."""
     distributed.initialize(cfg)
+    env_devices(cfg.num_envs, cfg.devices)  # an env count that does not split, refused first
     env = envs.make(cfg.env)
     if cfg.reward == "gail" and expert is None:
         expert = demonstrations.for_config(cfg)
@@ -125,7 +127,6 @@ def train_one(cfg: Config, expert: learner.Demos | None = None,
         if restored is None:
             raise ConfigError(f"resume: {out} holds no checkpoint")
         state = restored
-    # before anything is written: an env count that does not split is refused
     state, env_sharding, out_shardings = spread_envs(state, cfg.num_envs, cfg.devices)
     distributed.barrier("checked")  # every process restored and checked before one writes
     if distributed.is_writer():
