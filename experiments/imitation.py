@@ -4,10 +4,13 @@ its command's start, and brax's PPO on the true reward as the anchor. Writes
 OUT/NAME.json (the keys issue 73 lists), OUT/NAME.png and the seed-0 policies as run
 directories OUT/NAME/gail/ and OUT/NAME/rail/ (policy and normalizers only).
 
-    python experiments/imitation.py env=hopper [seeds=3] [parts=members,single,ppo] \
+    python experiments/imitation.py env=hopper [seeds=3] [parts=members,evaluate,single,ppo] \
         [max_seconds=S] [episodes=1000] [out=experiments/results/imitation] [key=value ...]
 
-Other key=value pairs are rail_jax.train's settings (iterations=..., num_envs=...).
+Other key=value pairs are rail_jax.train's settings (iterations=..., num_envs=...). The parts
+write OUT/NAME.json as each ends, and `members` keeps every member's policy (seed 0 at
+OUT/NAME/gail/ and OUT/NAME/rail/, other seeds under OUT/NAME/seeds/), so `parts=evaluate`
+(or `single`, `ppo`) in a later command adds to what an earlier one left.
 """
 
 from __future__ import annotations
@@ -33,8 +36,8 @@ from rail_jax.options import at_least, option
 @dataclasses.dataclass(frozen=True)
 class Args:
     seeds: int = option(3, "seeds of GAIL and of RAIL", check=at_least(1))
-    parts: tuple[str, ...] = option(("members", "single", "ppo"), "what to run",
-                                    choices=("members", "single", "ppo"))
+    parts: tuple[str, ...] = option(("members", "evaluate", "single", "ppo"), "what to run",
+                                    choices=("members", "evaluate", "single", "ppo"))
     max_seconds: float | None = option(None, "stop the sweep (and PPO) after this many seconds")
     episodes: int = option(1000, "evaluation episodes of each member", check=at_least(2))
     out: str = option("experiments/results/imitation", "the results folder")
@@ -56,7 +59,7 @@ def first_reaching(points: list[list[float]], target: float) -> float | None:
     return next((p[1] for p in points if p[3] == p[3] and p[3] >= target), None)
 
 
-def evaluate(cfg: Config, run_dirs: list[Path], episodes: int, seed: int = 1234):
+def evaluate(run_dirs: list[Path], episodes: int, seed: int = 1234):
     """Mean true return and a 95 % normal interval of each run's last policy."""
     agents = [policies.load(d) for d in run_dirs]
     keys = [jax.random.PRNGKey(seed + i) for i in range(len(agents))]
@@ -81,25 +84,36 @@ def strip(cfg: Config, src: Path, dst: Path) -> None:
         checkpoint.save(mngr, int(state.iteration), state)
 
 
-def members_part(cfg: Config, seeds: int, max_seconds, episodes: int, expert_return: float,
+def policy_dir(out: Path, task: str, algorithm: str, seed: int) -> Path:
+    """Where a member's policy is kept: seed 0 where issue 73 asks for it, the rest beside."""
+    return out / task / algorithm if seed == 0 else out / task / "seeds" / f"{algorithm}-{seed}"
+
+
+def members_part(cfg: Config, seeds: int, max_seconds, expert_return: float,
                  work: Path, out: Path) -> list[dict]:
+    """GAIL and RAIL x seeds as one sweep; each member's curve, and its policy kept."""
     ms = ([Member(0.0, cfg.alpha, s) for s in range(seeds)]
           + [Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
     scfg = dataclasses.replace(cfg, out=str(work / "sweep"))
     runs.train_sweep(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
-    dirs = [work / "sweep" / f"member-{i:02d}" for i in range(len(ms))]
-    scores = evaluate(cfg, dirs, episodes)
     rows = []
-    for m, d, (mean, ci) in zip(ms, dirs, scores, strict=True):
+    for i, m in enumerate(ms):
+        d = work / "sweep" / f"member-{i:02d}"
         c = curve(d)
         alg = "gail" if m.lambda_cvar == 0 else "rail"
-        rows.append(dict(algorithm=alg, seed=m.seed, lambda_cvar=m.lambda_cvar, mean_return=mean,
-                         ci95=ci, wall_s=c[-1][1], iterations=c[-1][0],
+        rows.append(dict(algorithm=alg, seed=m.seed, lambda_cvar=m.lambda_cvar, mean_return=None,
+                         ci95=None, wall_s=c[-1][1], iterations=c[-1][0],
                          time_to_90_s=first_reaching(c, goal(cfg.env, expert_return)), curve=c))
-        if m.seed == 0:
-            mcfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, seed=0, out=None)
-            strip(mcfg, d, out / cfg.env / alg)
+        mcfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, seed=m.seed, out=None)
+        strip(mcfg, d, policy_dir(out, cfg.env, alg, m.seed))
     return rows
+
+
+def evaluate_part(task: str, members: list[dict], episodes: int, out: Path) -> None:
+    """Each member's final mean return over `episodes` stochastic episodes, filled in."""
+    scores = evaluate([policy_dir(out, task, m["algorithm"], m["seed"]) for m in members], episodes)
+    for m, (mean, ci) in zip(members, scores, strict=True):
+        m.update(mean_return=mean, ci95=ci)
 
 
 def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict:
@@ -110,7 +124,7 @@ def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict
     t0 = time.time()
     subprocess.run(cmd, check=True)
     wall = time.time() - t0
-    (mean, ci), = evaluate(cfg, [run_dir], episodes)
+    (mean, ci), = evaluate([run_dir], episodes)
     return dict(algorithm="gail", seed=0, wall_s=wall, mean_return=mean, ci95=ci,
                 command=" ".join(["python -m rail_jax.train", *cmd[3:-1 - len(argv)], *argv]),
                 curve=curve(run_dir))
@@ -176,27 +190,44 @@ def main(argv: list[str]) -> int:
     out = Path(tool["out"])
     out.mkdir(parents=True, exist_ok=True)
     started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
-    result = {"task": cfg.env, "expert_return": expert_return, "goal_return": goal(cfg.env, expert_return),
-              "card": started["card"], "commit": started["commit"],
-              "command": started["command"], "date": started["date"],
-              "config": to_dict(dataclasses.replace(cfg, out=None))}
+    path = out / f"{cfg.env}.json"
+    if "members" in parts or not path.exists():
+        result = {"task": cfg.env, "expert_return": expert_return,
+                  "goal_return": goal(cfg.env, expert_return), "card": started["card"],
+                  "commit": started["commit"], "command": started["command"],
+                  "date": started["date"], "config": to_dict(dataclasses.replace(cfg, out=None))}
+    else:  # a later command adds its parts to what the members' command left
+        result = json.loads(path.read_text())
+        result.setdefault("later_commands", []).append(
+            {k: started[k] for k in ("command", "commit", "card", "date")})
+
+    def save() -> None:
+        path.write_text(json.dumps(result, indent=1))
+        plot(out / f"{cfg.env}.png", result)
+
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if "members" in parts:
-            result["members"] = members_part(cfg, tool["seeds"], max_seconds,
-                                             tool["episodes"], expert_return, work, out)
+            result["members"] = members_part(cfg, tool["seeds"], max_seconds, expert_return,
+                                             work, out)
+            save()
+        if "evaluate" in parts and result.get("members"):
+            evaluate_part(cfg.env, result["members"], tool["episodes"], out)
+            save()
         if "single" in parts:
             result["single_run"] = single_part(cfg, passed, tool["episodes"], work)
+            save()
         if "ppo" in parts:
-            gail = [m["mean_return"] for m in result.get("members", []) if m["algorithm"] == "gail"]
+            gail = [m["mean_return"] for m in result.get("members", [])
+                    if m["algorithm"] == "gail" and m["mean_return"] is not None]
             target = float(np.mean(gail)) if gail else goal(cfg.env, expert_return)
             result["ppo"] = ppo_part(cfg.env, target, max_seconds)
-    (out / f"{cfg.env}.json").write_text(json.dumps(result, indent=1))
-    plot(out / f"{cfg.env}.png", result)
+            save()
     for m in result.get("members", []):
-        print(f"{m['algorithm']} seed {m['seed']}: {m['mean_return']:.1f} ± {m['ci95']:.1f} "
-              f"(expert {expert_return:.1f}) in {m['wall_s']:.0f} s, {m['iterations']} iterations; "
-              f"to goal {m['time_to_90_s']}")
+        score = "not evaluated" if m["mean_return"] is None else \
+            f"{m['mean_return']:.1f} ± {m['ci95']:.1f}"
+        print(f"{m['algorithm']} seed {m['seed']}: {score} (expert {expert_return:.1f}) in "
+              f"{m['wall_s']:.0f} s, {m['iterations']} iterations; to goal {m['time_to_90_s']}")
     return 0
 
 

@@ -40,7 +40,12 @@ class Task:
 TASKS: dict[str, Task] = {
     # Reacher: 1,000 envs of one whole 50-step episode each
     "reacher": Task("reacher", 50, 200, 18, 0.25, falls=False, num_envs=1000),
-    "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False),
+    # HalfCheetah: its episodes never end early, so 49-step segments leave most of each return
+    # to the critic at the cut (it does not imitate at 1,024 × 49); at 0.01 its discriminator's
+    # accuracy reaches 0.99 and the return stalls (35 % of the expert's at iteration 437,
+    # against 76 % and still climbing at 1e-4, one seed)
+    "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False,
+                        disc_lr=1e-4),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     # Walker2d: at 0.01 its discriminator's batch accuracy passes 0.95 and the walkers fall
     # early (55 % of the expert's return over 5 seeds at iteration 450, against 85 % at 1e-4);

@@ -153,5 +153,6 @@ def test_disc_lr_takes_the_tasks_preset_unless_given():
     from rail_jax.config import parse_overrides
 
     assert Config(env="humanoid").resolved().disc_lr == 1e-4
+    assert Config(env="halfcheetah").resolved().disc_lr == 1e-4
     assert Config(env="hopper").resolved().disc_lr == 0.01  # openai/imitation's
     assert parse_overrides(["env=humanoid", "disc_lr=0.01"]).resolved().disc_lr == 0.01
