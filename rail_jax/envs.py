@@ -102,9 +102,14 @@ def _models_on_this_process():
 
 
 @functools.cache
+def reset_shapes(env):
+    """The shapes and types of one env's reset state. A trace of the MJX reset takes seconds,
+    so it is kept per env."""
+    return jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+
+
 def observation_size(env) -> int:
     """env.observation_size, from the shapes alone. brax's property resets the env eagerly on
     every read, and on the CPU each such reset keeps its memory mappings for good, so the many
-    reads of an evaluation of many checkpoints exhaust the process's mapping limit; and a trace
-    of the MJX reset is slow, so the size is kept per env."""
-    return jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+    reads of an evaluation of many checkpoints exhaust the process's mapping limit."""
+    return reset_shapes(env).obs.shape[-1]

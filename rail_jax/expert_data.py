@@ -3,6 +3,7 @@ batch of expert pairs the discriminator sees, and the statistics normalizers sta
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.training.acme import running_statistics
@@ -51,6 +52,7 @@ def flat(demos):
     return demos.obs.reshape(n * t, -1), demos.act.reshape(n * t, -1), mask.reshape(-1)
 
 
+@jax.jit
 def statistics(x, valid):
     """brax running statistics of the `valid` rows of x [N, D], as if updated from zero."""
     state = running_statistics.init_state(jnp.zeros((x.shape[-1],), jnp.float32))

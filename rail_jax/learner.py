@@ -15,6 +15,7 @@ steps of trajectories still running at the cut carry none.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -93,7 +94,13 @@ def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None,
                disc_lr=None) -> TrainState:
     """A fresh state; lambda_cvar/alpha/disc_lr default to the config's and may be traced
     (sweeps)."""
-    cfg = cfg.resolved()
+    return _init_state(cfg.resolved(), env, key, lambda_cvar, alpha, disc_lr)
+
+
+# One program rather than hundreds of eagerly dispatched initializers, each compiled apart:
+# a run starts seconds sooner, and the program is kept in a persistent compilation cache.
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _init_state(cfg: Config, env, key: jax.Array, lambda_cvar, alpha, disc_lr) -> TrainState:
     nets = make_nets(cfg, env)
     value_tx, disc_tx = _optimizers(cfg, cfg.disc_lr)
     key, kp, kv, kd = jax.random.split(key, 4)

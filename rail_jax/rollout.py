@@ -14,6 +14,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from rail_jax import envs
+
 
 def clip_to_box(action: jax.Array) -> jax.Array:
     """The env's action box [-1, 1]: an action already inside it passes unchanged."""
@@ -237,9 +239,9 @@ class SegmentCarry(NamedTuple):
 def init_segments(env, num_envs: int) -> SegmentCarry:
     """Every env about to start an episode. The state is a placeholder of the right shapes and
     types (zeros, no simulation): `first` makes the first step take a fresh reset instead."""
-    shapes = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), num_envs))
     zeros = jnp.zeros((num_envs,), jnp.float32)
-    return SegmentCarry(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes),
+    return SegmentCarry(jax.tree.map(lambda s: jnp.zeros((num_envs, *s.shape), s.dtype),
+                                     envs.reset_shapes(env)),
                         jnp.ones((num_envs,), bool), jnp.zeros((num_envs,), jnp.int32), zeros, zeros)
 
 

@@ -31,6 +31,21 @@ def _sweep(out: Path, *args, script=SCRIPT) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=900)
 
 
+# `python -m rail_jax.MODULE ARGS` for one process of two. On the CPU jax keys a program's
+# persistent-cache entry by a topology fingerprint that differs between the processes, and only
+# process 0 writes entries, so process 1 would compile every program cold at every launch (about
+# 20 s a launch here). Keyed by the device kinds instead (jax's own fallback where a backend
+# has no fingerprint), process 1 reads the entries process 0 wrote: the same program, so no
+# assertion depends on it.
+TWO = """
+import runpy, sys
+import jax._src.cache_key as cache_key
+cache_key._hash_accelerator_config = cache_key._hash_devices
+sys.argv = ["rail_jax." + sys.argv[1], *sys.argv[2:]]
+runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
+"""
+
+
 def _two_processes(out: Path, module: str, *args) -> list[subprocess.CompletedProcess]:
     """`python -m rail_jax.MODULE` as two processes of one program (jax.distributed on
     localhost, one CPU device each, gloo collectives)."""
@@ -38,7 +53,7 @@ def _two_processes(out: Path, module: str, *args) -> list[subprocess.CompletedPr
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    procs = [subprocess.Popen([sys.executable, "-m", f"rail_jax.{module}", *TINY, *args,
+    procs = [subprocess.Popen([sys.executable, "-c", TWO, module, *TINY, *args,
                                f"out={out}", f"coordinator=localhost:{port}", "num_processes=2",
                                f"process_id={i}"], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(2)]
