@@ -27,7 +27,7 @@ def test_observation_size_is_brax_s_without_its_eager_reset(reacher):
     count = lambda: len(maps.read_text().splitlines())  # noqa: E731
     before = count()
     for _ in range(5):
-        envs.observation_size.__wrapped__(reacher)  # uncached, to count its own mappings
+        envs.reset_shapes.__wrapped__(reacher)  # uncached, to count its own mappings
     assert count() - before < 50  # brax's property kept about 190 more on every read
 
 
