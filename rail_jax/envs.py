@@ -5,8 +5,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import sys
 
 import jax
+import mujoco
 from brax import envs as brax_envs
 
 
@@ -74,13 +76,34 @@ def make(name: str):
     a task serves every caller, and what is derived from it (observation_size) is kept.
     """
     t = task(name)
-    with _models_on_this_process():
+    with _models_on_this_process(), _without_brax_model_warnings():
         env = brax_envs.get_environment(t.brax_name, backend="mjx")
     if t.solver is not None:
         # brax's own envs set their solver the same way, on `sys` (see brax/envs/humanoid.py).
         env.sys = env.sys.tree_replace({"opt.iterations": t.solver[0],
                                         "opt.ls_iterations": t.solver[1]})
     return env
+
+
+# MuJoCo warns, on stderr, of what brax's own model files do: half_cheetah.xml sets the
+# deprecated `settotalmass`, which nobody running a task can change.
+_BRAX_MODEL_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+
+
+@contextlib.contextmanager
+def _without_brax_model_warnings():
+    """MuJoCo's warnings while brax builds a model, but those of _BRAX_MODEL_WARNINGS."""
+    previous = mujoco.get_mju_user_warning()
+
+    def warn(message: str) -> None:
+        if not message.startswith(_BRAX_MODEL_WARNINGS):
+            print(f"WARNING: {message}", file=sys.stderr)
+
+    mujoco.set_mju_user_warning(warn)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 @contextlib.contextmanager

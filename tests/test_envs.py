@@ -58,3 +58,14 @@ def test_xla_flags_turn_the_cpu_scheduler_off_only_under_jaxlib_0_10():
     # importing rail_jax, before jax started its backend, applied it to this process
     if rail_jax.xla_flags("", metadata.version("jaxlib")):
         assert "--xla_cpu_enable_concurrency_optimized_scheduler=" in os.environ["XLA_FLAGS"]
+
+
+def test_building_an_env_keeps_mujocos_warnings_but_brax_models_own(capfd):
+    import mujoco
+
+    envs.make.__wrapped__("halfcheetah")  # its brax model sets the deprecated settotalmass
+    assert capfd.readouterr().err == ""
+    with envs._without_brax_model_warnings():
+        mujoco.get_mju_user_warning()("a warning of the user's own")
+    assert "WARNING: a warning of the user's own" in capfd.readouterr().err
+    assert mujoco.get_mju_user_warning() is None  # MuJoCo's own handler again
