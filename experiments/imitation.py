@@ -43,6 +43,22 @@ class Args:
     out: str = option("experiments/results/imitation", "the results folder")
 
 
+EXPERTS = Path(__file__).parent / "results" / "experts.json"
+
+
+def expert_reference(cfg: Config, meta: dict) -> tuple[float, str]:
+    """The return the imitators are measured against, and what it is: the shipped expert's
+    mean over its 2,048 stochastic evaluation episodes (experiments/experts_report.py), where
+    it has one; else the demonstrations' mean, a noisier figure (Walker2d's 25: 4,511 against
+    its expert's 3,843, as 10 of them fall)."""
+    if cfg.expert is None and EXPERTS.exists():
+        many = json.loads(EXPERTS.read_text()).get(cfg.env, {}).get("many")
+        if many:
+            return float(many["stochastic"]["mean_return"]), \
+                f"the shipped expert over {many['episodes']} stochastic episodes ({EXPERTS.name})"
+    return float(meta["expert_return_mean"]), "the demonstrations' mean return"
+
+
 def goal(task: str, expert: float) -> float:
     """The return issue 73 asks for: 90 % of the expert's, within 1.0 of it on Reacher."""
     return expert - 1.0 if task == "reacher" else 0.9 * expert
@@ -185,14 +201,14 @@ def main(argv: list[str]) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     passed = [a for a in rest if not a.startswith("env=")]
-    expert_return = float(meta["expert_return_mean"])
+    expert_return, expert_of = expert_reference(cfg, meta)
     parts, max_seconds = tool["parts"], tool["max_seconds"]
     out = Path(tool["out"])
     out.mkdir(parents=True, exist_ok=True)
     started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
     path = out / f"{cfg.env}.json"
     if "members" in parts or not path.exists():
-        result = {"task": cfg.env, "expert_return": expert_return,
+        result = {"task": cfg.env, "expert_return": expert_return, "expert_return_of": expert_of,
                   "goal_return": goal(cfg.env, expert_return), "card": started["card"],
                   "commit": started["commit"], "command": started["command"],
                   "date": started["date"], "config": to_dict(dataclasses.replace(cfg, out=None))}

@@ -45,12 +45,12 @@ TASKS: dict[str, Task] = {
     # HalfCheetah: its episodes never end early, so 49-step segments leave most of each return
     # to the critic at the cut (it does not imitate at 1,024 × 49); at 0.01 its discriminator's
     # accuracy reaches 0.99 and the return stalls (35 % of the expert's at iteration 437,
-    # against 76 % and still climbing at 1e-4, one seed)
+    # against 75 % and still climbing at 1e-4, one seed)
     "halfcheetah": Task("halfcheetah", 1000, 500, 25, 0.5, solver=(4, 8), falls=False,
                         disc_lr=1e-4),
     "hopper": Task("hopper", 1000, 500, 25, 0.5, solver=(1, 4)),
     # Walker2d: at 0.01 its discriminator's batch accuracy passes 0.95 and the walkers fall
-    # early (55 % of the expert's return over 5 seeds at iteration 450, against 85 % at 1e-4);
+    # early (54 % of the expert's return over 5 seeds at iteration 450, against 83 % at 1e-4);
     # its iteration is the physics' latency, so 1,024 envs cost about what 256 do
     "walker2d": Task("walker2d", 1000, 500, 25, 0.25, solver=(4, 8), num_envs=1024, disc_lr=1e-4),
     # Humanoid: 1,024 envs × 49 steps, so that Table 1's 1,500 iterations fit 15 minutes; at
