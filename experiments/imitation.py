@@ -205,8 +205,12 @@ def main(argv: list[str]) -> int:
     parts, max_seconds = tool["parts"], tool["max_seconds"]
     out = Path(tool["out"])
     out.mkdir(parents=True, exist_ok=True)
-    started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
     path = out / f"{cfg.env}.json"
+    if "members" not in parts and "evaluate" in parts and not path.exists():
+        print(f"error: parts=evaluate: no {path} to evaluate; parts=members trains its members",
+              file=sys.stderr)
+        return 2
+    started = provenance.record(" ".join(["python experiments/imitation.py", *argv]))
     if "members" in parts or not path.exists():
         result = {"task": cfg.env, "expert_return": expert_return, "expert_return_of": expert_of,
                   "goal_return": goal(cfg.env, expert_return), "card": started["card"],

@@ -1,0 +1,44 @@
+"""experiments/imitation.py (issue 73's results) at toy scale: each part keeps what it made, so
+a later command evaluates what an earlier one trained."""
+
+import json
+
+import numpy as np
+import pytest
+from experiment_scripts import load
+
+from rail_jax import policies
+
+imitation = load("imitation")
+
+
+def test_members_keep_their_policies_and_a_later_command_evaluates_them(tmp_path):
+    # reproduce's toy sweep (GAIL and RAIL, seed 0), so the two tests share one program
+    argv = ["env=reacher", "seeds=1", "episodes=4", "num_envs=4", "segment_steps=50",
+            "iterations=2", f"out={tmp_path}"]
+    assert imitation.main(argv + ["parts=members"]) == 0
+    first = json.loads((tmp_path / "reacher.json").read_text())
+    assert [(m["algorithm"], m["seed"], m["mean_return"]) for m in first["members"]] == [
+        ("gail", 0, None), ("rail", 0, None)]
+    assert [m["iterations"] for m in first["members"]] == [2, 2]
+    # the shipped expert's return over its 2,048 evaluation episodes, not the demonstrations'
+    assert first["expert_return"] == pytest.approx(-3.887, abs=1e-3)
+    assert "2048" in first["expert_return_of"]
+    for alg in ("gail", "rail"):
+        assert policies.load(tmp_path / "reacher" / alg).config.lambda_cvar == (
+            0.0 if alg == "gail" else 0.25)
+    assert imitation.main(["env=reacher", "parts=evaluate", "episodes=4", f"out={tmp_path}"]) == 0
+    later = json.loads((tmp_path / "reacher.json").read_text())
+    for a, b in zip(first["members"], later["members"], strict=True):
+        assert np.isfinite(b["mean_return"]) and b["ci95"] > 0
+        assert b["curve"] == a["curve"]
+    assert later["command"] == first["command"]
+    assert [c["command"].split()[-2:] for c in later["later_commands"]] == [
+        ["episodes=4", f"out={tmp_path}"]]
+    assert (tmp_path / "reacher.png").stat().st_size > 0
+
+
+def test_evaluate_alone_needs_the_members_results(tmp_path, capsys):
+    assert imitation.main(["env=reacher", "parts=evaluate", f"out={tmp_path}"]) == 2
+    assert "parts=members trains its members" in capsys.readouterr().err
+    assert not (tmp_path / "reacher.json").exists()
