@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -80,8 +81,37 @@ def restore(run_dir: str | Path, like, step: int | None = None):
         here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
             x.shape, x.dtype, sharding=getattr(x, "sharding", None) or here), like)
+        abstract, added = _older_hparams(mngr, step, abstract)
         restored = mngr.restore(step, args=ocp.args.StandardRestore(_without_empty(abstract)))
-        return _with_empty(restored, like)
+        return _with_empty(_with_hparams(restored, like, added), like)
+
+
+def _older_hparams(mngr, step: int, abstract):
+    """(abstract, added): a checkpoint written before a field of the state's `hp` (HParams)
+    existed lacks it, so `abstract` restores the fields it holds, as a dict; `added` names the
+    rest (empty for a checkpoint of today's state, or a tree with no `hp`)."""
+    hp = getattr(abstract, "hp", None)
+    if hp is None or not dataclasses.is_dataclass(hp):
+        return abstract, ()
+    # the manager reads an item's metadata only once it has saved or restored it
+    item = Path(mngr.directory) / str(step) / "default"
+    saved = ocp.StandardCheckpointHandler().metadata(item).tree.get("hp", {})
+    names = [f.name for f in dataclasses.fields(hp)]
+    added = tuple(n for n in names if n not in saved)
+    if not added:
+        return abstract, ()
+    return abstract.replace(hp={n: getattr(hp, n) for n in names if n in saved}), added
+
+
+def _with_hparams(restored, like, added: tuple):
+    """`restored` with its `hp` an HParams again, the `added` fields taken from `like` (the
+    config's values when it is a fresh state, zeros when it has shapes only)."""
+    if not added:
+        return restored
+    fill = {n: getattr(like.hp, n) for n in added}
+    fill = {n: v if isinstance(v, jax.Array) else jax.numpy.zeros(v.shape, v.dtype)
+            for n, v in fill.items()}
+    return restored.replace(hp=type(like.hp)(**restored.hp, **fill))
 
 
 def restore_newest(run_dir: str | Path, like, warn=None):

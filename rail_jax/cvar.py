@@ -39,14 +39,15 @@ def nu_gradient(costs: jax.Array, nu: jax.Array, alpha: jax.Array, valid=None) -
     return 1.0 - sample_mean((costs >= nu).astype(costs.dtype), valid) / (1.0 - alpha)
 
 
-def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda: bool, valid=None):
+def nu_step(nu, costs, alpha, lam, lr: float, scale_by_lambda, valid=None):
     """ν ← ν − lr·∂(·)/∂ν, one step of batch gradient descent.
 
     The paper (Algorithm 1) descends ∂H_α/∂ν; the authors' code descends ∂(λ·H_α)/∂ν, so ν
-    stays put when λ = 0 (`scale_by_lambda=True`). Both have the α-quantile of R as fixed point.
+    stays put when λ = 0 (`scale_by_lambda` true, or a traced 1.0). Both have the α-quantile
+    of R as fixed point.
     """
     grad = nu_gradient(costs, nu, alpha, valid)
-    new = nu - lr * (lam * grad if scale_by_lambda else grad)
+    new = nu - lr * jnp.where(jnp.asarray(scale_by_lambda) > 0, lam * grad, grad)
     # a sample with no trajectory (a segment in which none ended) says nothing of the quantile
     return new if valid is None else jnp.where(jnp.any(valid), new, nu)
 

@@ -81,39 +81,50 @@ def _optimizers(cfg: Config, disc_lr):
     return optax.adam(cfg.value_lr), optax.adam(disc_lr)
 
 
-def _nu_init(cfg: Config, key: jax.Array) -> jax.Array:
-    """ν₀: cfg.nu_init; "uniform", the authors' `np.random.random()`, drawn here from a key
-    folded off the run's (the other keys' stream is left as it is, so a RAIL run and its GAIL
-    twin of one seed share every other draw); none: 0 until the first batch sets its VaR."""
-    if cfg.nu_init == "uniform":
-        return jax.random.uniform(jax.random.fold_in(key, 0x6e75), (), jnp.float32)
-    return jnp.asarray(0.0 if cfg.nu_init is None else cfg.nu_init, jnp.float32)
+def hparams(cfg: Config) -> HParams:
+    """A run's traced settings (HParams) from its resolved config."""
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return HParams(lambda_cvar=f32(cfg.lambda_cvar), alpha=f32(cfg.alpha), disc_lr=f32(cfg.disc_lr),
+                   nu_scale_by_lambda=f32(cfg.nu_scale_by_lambda),
+                   disc_authors=f32(cfg.disc_cvar_grad == "authors"))
 
 
-def init_state(cfg: Config, env, key: jax.Array, lambda_cvar=None, alpha=None,
-               disc_lr=None) -> TrainState:
-    """A fresh state; lambda_cvar/alpha/disc_lr default to the config's and may be traced
-    (sweeps)."""
-    return _init_state(cfg.resolved(), env, key, lambda_cvar, alpha, disc_lr)
+def nu_start(cfg: Config) -> tuple[jax.Array, jax.Array]:
+    """ν₀ as (drawn, value): drawn = 1 for nu_init=uniform, the authors' `np.random.random()`,
+    drawn in `init_state` from a key folded off the run's (the other keys' stream is left as it
+    is, so a RAIL run and its GAIL twin of one seed share every other draw); else ν₀ = value
+    (0 for nu_init=none, until the first batch sets its VaR). Two traced leaves, so members of
+    one sweep may start ν differently."""
+    drawn = cfg.nu_init == "uniform"
+    value = 0.0 if drawn or cfg.nu_init is None else cfg.nu_init
+    return jnp.asarray(float(drawn), jnp.float32), jnp.asarray(value, jnp.float32)
+
+
+def init_state(cfg: Config, env, key: jax.Array, hp: HParams | None = None,
+               nu0: tuple[jax.Array, jax.Array] | None = None) -> TrainState:
+    """A fresh state; `hp` and `nu0` (`nu_start`) default to the config's and may be traced
+    (a sweep's members)."""
+    cfg = cfg.resolved()
+    return _init_state(cfg, env, key, hparams(cfg) if hp is None else hp,
+                       nu_start(cfg) if nu0 is None else nu0)
 
 
 # One program rather than hundreds of eagerly dispatched initializers, each compiled apart:
 # a run starts seconds sooner, and the program is kept in a persistent compilation cache.
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _init_state(cfg: Config, env, key: jax.Array, lambda_cvar, alpha, disc_lr) -> TrainState:
+def _init_state(cfg: Config, env, key: jax.Array, hp: HParams, nu0) -> TrainState:
     nets = make_nets(cfg, env)
     value_tx, disc_tx = _optimizers(cfg, cfg.disc_lr)
     key, kp, kv, kd = jax.random.split(key, 4)
     value, disc = nets.value.init(kv), nets.disc.init(kd)
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     o = envs.observation_size(env)
+    drawn, nu_value = nu0
     state = TrainState(
         policy=nets.policy.init(kp), value=value, disc=disc,
         value_opt=value_tx.init(value), disc_opt=disc_tx.init(disc),
-        nu=_nu_init(cfg, key),
-        hp=HParams(lambda_cvar=f32(cfg.lambda_cvar if lambda_cvar is None else lambda_cvar),
-                   alpha=f32(cfg.alpha if alpha is None else alpha),
-                   disc_lr=f32(cfg.disc_lr if disc_lr is None else disc_lr)),
+        nu=jnp.where(drawn > 0, jax.random.uniform(jax.random.fold_in(key, 0x6e75), (), jnp.float32),
+                     nu_value),
+        hp=hp,
         norm=running_statistics.init_state(jnp.zeros((o,), jnp.float32)),
         disc_norm=running_statistics.init_state(jnp.zeros((o + env.action_size,), jnp.float32)),
         sampler=init_segments(env, cfg.num_envs) if cfg.sampler == "segments" else None,
@@ -164,23 +175,24 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
             if ep.prefix_cost is not None:  # the earlier steps' costs, constants here
                 costs = costs + ep.prefix_cost
             lengths, valid = ep.lengths.astype(jnp.float32), ep.valid_episodes()
-            if cfg.disc_cvar_grad == "authors":
+            if cfg.disc_cvar_grad == "paper":
+                h = cvar.disc_objective_from_sums(costs, cost_sums, lengths, state.nu,
+                                                  state.hp.alpha, cfg.gamma, "paper", valid)
+            else:  # eq. 8's or the authors' term, as the member's hp.disc_authors says
                 # R by the discriminator this step starts from, as their code costs the batch
                 # before it fits D; the mean reward gives both sides equal weight, as their
                 # equal-sized expert sample does
                 e_cost = jnp.where(e_mask, gail.step_cost(e_logits), 0.0)
                 mean_reward = -0.5 * (jnp.sum(cost_sums) / jnp.maximum(ep.mask.sum(), 1)
                                       + jnp.sum(e_cost) / jnp.maximum(e_mask.sum(), 1))
-                h = cvar.authors_disc_term(jax.lax.stop_gradient(costs), lengths,
-                                           ep.episode_sum(jnp.ones(ep.mask.shape)), state.nu,
-                                           state.hp.alpha, state.hp.lambda_cvar, cfg.gamma,
-                                           mean_reward, valid)
-                term = -state.hp.lambda_cvar * h  # the authors' sign: loss_AL − λ·term
-            else:
-                h = cvar.disc_objective_from_sums(costs, cost_sums, lengths, state.nu,
-                                                  state.hp.alpha, cfg.gamma, cfg.disc_cvar_grad,
-                                                  valid)
-                term = -state.hp.lambda_cvar * h  # eq. 8: D ascends λ·H_α
+                authors = cvar.authors_disc_term(jax.lax.stop_gradient(costs), lengths,
+                                                 ep.episode_sum(jnp.ones(ep.mask.shape)),
+                                                 state.nu, state.hp.alpha, state.hp.lambda_cvar,
+                                                 cfg.gamma, mean_reward, valid)
+                exact = cvar.h_alpha(costs, state.nu, state.hp.alpha, valid)
+                h = jnp.where(state.hp.disc_authors > 0, authors, exact)
+            # eq. 8: D ascends λ·H_α; the authors' loss is loss_AL − λ·term, the same form
+            term = -state.hp.lambda_cvar * h
             loss = loss + term
         return loss, (acc, term)
 
@@ -415,7 +427,7 @@ def make_phases(cfg: Config, env, demos: Demos | None = None, with_cvar: bool = 
                 w = jnp.where(valid, w, 0.0)
             adv = jnp.where(ep.mask, adv - _by_step(ep, w), 0.0)
             nu = cvar.nu_step(state.nu, traj_cost, state.hp.alpha, state.hp.lambda_cvar,
-                              cfg.nu_lr, cfg.nu_scale_by_lambda, valid)
+                              cfg.nu_lr, state.hp.nu_scale_by_lambda, valid)
             m["train/cvar_weight_mean"] = cvar.sample_mean(w, valid)
             m["train/h_alpha"] = cvar.h_alpha(traj_cost, state.nu, state.hp.alpha, valid)
             # whether and when the term acts: the share of trajectories in ν's tail, and the

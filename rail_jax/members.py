@@ -1,6 +1,7 @@
-"""A population of runs trained as one program: λ_CVaR, α, the discriminator's step size and
-the seed are traced leaves of each member's TrainState, so `jax.vmap(train_step)` steps every
-member at once; shape-setting settings (num_envs, episode length, network sizes) are shared."""
+"""A population of runs trained as one program: λ_CVaR, α, the discriminator's step size, the
+variant (the paper's RAIL or the authors') and the seed are traced leaves of each member's
+TrainState, so `jax.vmap(train_step)` steps every member at once; shape-setting settings
+(num_envs, episode length, network sizes) are shared."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from rail_jax import learner
-from rail_jax.config import Config, ConfigError
+from rail_jax.config import VARIANTS, Config, ConfigError
 
 MEMBERS = "members"  # the vmapped axis of a sweep
 ENVS = "envs"  # the env axis of one run spread over devices
@@ -25,29 +26,55 @@ class Member:
     alpha: float
     seed: int
     disc_lr: float | None = None  # None: the config's
+    variant: str | None = None  # a key of config.VARIANTS; None: the config's own keys
 
 
-def grid(lambdas, alphas, seeds, disc_lrs=(None,)) -> list[Member]:
-    return [Member(lam, a, s, lr)
-            for lam, a, lr, s in itertools.product(lambdas, alphas, disc_lrs, seeds)]
+def grid(lambdas, alphas, seeds, disc_lrs=(None,), variants=(None,)) -> list[Member]:
+    """Every combination, but GAIL once a seed: at λ_CVaR = 0 the variants train alike (only ν,
+    which then acts on nothing, moves differently), so λ = 0 takes the first variant only."""
+    return [Member(lam, a, s, lr, v)
+            for lam, a, lr, v, s in itertools.product(lambdas, alphas, disc_lrs, variants, seeds)
+            if lam != 0 or v == variants[0]]
 
 
 def member_config(cfg: Config, m: Member) -> Config:
     """The config a member trains by, as if it were a run of its own."""
-    return dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed,
-                               disc_lr=cfg.disc_lr if m.disc_lr is None else m.disc_lr)
+    cfg = dataclasses.replace(cfg, lambda_cvar=m.lambda_cvar, alpha=m.alpha, seed=m.seed,
+                              disc_lr=cfg.disc_lr if m.disc_lr is None else m.disc_lr)
+    if m.variant is not None:
+        cfg = dataclasses.replace(cfg, variant=m.variant, **VARIANTS[m.variant])
+    return cfg
+
+
+def check_members(cfg: Config, ms: list[Member]) -> None:
+    """ConfigError unless the members can share one program: what differs between them must be
+    a traced leaf. ν₀ = VaR of the first batch (nu_init=none) and the discriminator terms
+    `paper` and `none` are compiled in, so every member has them or none does."""
+    cs = [member_config(cfg, m) for m in ms]
+    for key, shared in (("nu_init", lambda c: c.nu_init is None),
+                        ("disc_cvar_grad", lambda c: c.disc_cvar_grad in ("paper", "none")
+                         and c.disc_cvar_grad)):
+        if len({shared(c) for c in cs}) > 1:
+            raise ConfigError(f"{key}: the members differ in {key}="
+                              f"{sorted({str(getattr(c, key)) for c in cs})}, which one program "
+                              f"cannot mix; sweep them apart")
 
 
 def init_states(cfg: Config, env, ms: list[Member]):
     cfg = cfg.resolved()
+    check_members(cfg, ms)
     keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in ms])
-    leaves = [jnp.array([getattr(member_config(cfg, m), k) for m in ms], jnp.float32)
-              for k in ("lambda_cvar", "alpha", "disc_lr")]
-    return jax.vmap(lambda k, lam, a, lr: learner.init_state(cfg, env, k, lam, a, lr))(keys, *leaves)
+    hp = stack([learner.hparams(member_config(cfg, m)) for m in ms])
+    nu0 = stack([learner.nu_start(member_config(cfg, m)) for m in ms])
+    return jax.vmap(lambda k, h, n: learner.init_state(cfg, env, k, h, n))(keys, hp, nu0)
 
 
-def make_step(cfg: Config, env, expert=None):
-    """Every member's train step at once: states stacked on a leading axis -> (states, metrics)."""
+def make_step(cfg: Config, env, expert=None, ms: list[Member] | None = None):
+    """Every member's train step at once: states stacked on a leading axis -> (states, metrics).
+    With the members `ms`, the program is compiled from the settings they share (a member's
+    variant may change the config's nu_init and disc_cvar_grad: check_members)."""
+    if ms:
+        cfg = member_config(cfg.resolved(), ms[0])
     return jax.vmap(learner.make_train_step(cfg, env, expert, axis_name=MEMBERS),
                     axis_name=MEMBERS)
 

@@ -32,9 +32,10 @@ from rail_jax import (
     provenance,
     rundir,
 )
-from rail_jax.config import Config, ConfigError, from_dict, parse_overrides, record
+from rail_jax.config import VARIANTS, Config, ConfigError, from_dict, parse_overrides, record
 from rail_jax.members import (
     Member,
+    check_members,
     env_devices,
     grid,
     init_states,
@@ -201,7 +202,7 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
         print(f"{len(ms)} members over {len(ms) + pad} slots on "
               f"{len(placed_devices(cfg.devices))} devices: {pad} padding, dropped", flush=True)
     try:
-        step = jax.jit(make_step(cfg, env, expert), out_shardings=sweep_out_shardings(states))
+        step = jax.jit(make_step(cfg, env, expert, ms), out_shardings=sweep_out_shardings(states))
         it = loop.train(cfg, dirs, states, step, stacked=True,
                         resumed=cfg.resume is not None, resume_command=f"python -m rail_jax.sweep "
                         f"resume={out}", progress_fn=show, end=until, max_seconds=max_seconds)
@@ -239,20 +240,21 @@ def _record(cfg: Config) -> dict:
 
 def write_summary(out: Path, ms: list[Member], final: dict) -> dict:
     rows = []
-    setting = lambda m: (m.lambda_cvar, m.alpha, m.disc_lr)  # noqa: E731
-    for lam, alpha, disc_lr in dict.fromkeys(map(setting, ms)):
-        idx = [i for i, m in enumerate(ms) if setting(m) == (lam, alpha, disc_lr)]
+    setting = lambda m: (m.lambda_cvar, m.alpha, m.disc_lr, m.variant)  # noqa: E731
+    for lam, alpha, disc_lr, variant in dict.fromkeys(map(setting, ms)):
+        idx = [i for i, m in enumerate(ms) if setting(m) == (lam, alpha, disc_lr, variant)]
         ret, cv = final["train/return_mean"][idx], final["train/true_cost_cvar"][idx]
-        rows.append(dict(lambda_cvar=lam, alpha=alpha, disc_lr=disc_lr, seeds=[ms[i].seed for i in idx],
+        rows.append(dict(lambda_cvar=lam, alpha=alpha, disc_lr=disc_lr, variant=variant,
+                         seeds=[ms[i].seed for i in idx],
                          return_mean=float(ret.mean()), return_std=float(ret.std()),
                          cvar_mean=float(cv.mean()), cvar_std=float(cv.std())))
     summary = {"members": [dataclasses.asdict(m) for m in ms], "rows": rows}
     write_atomic(out / "summary.json", json.dumps(summary, indent=2))
-    lines = ["| λ_CVaR | α | disc_lr | seeds | final mean return | final CVaR_α of true cost |",
-             "| --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {r['lambda_cvar']} | {r['alpha']} | {r['disc_lr']} | {len(r['seeds'])} | "
-              f"{r['return_mean']:.2f} ± {r['return_std']:.2f} | {r['cvar_mean']:.2f} ± "
-              f"{r['cvar_std']:.2f} |" for r in rows]
+    lines = ["| λ_CVaR | variant | α | disc_lr | seeds | final mean return | final CVaR_α of true cost |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['lambda_cvar']} | {r['variant'] or '—'} | {r['alpha']} | {r['disc_lr']} | "
+              f"{len(r['seeds'])} | {r['return_mean']:.2f} ± {r['return_std']:.2f} | "
+              f"{r['cvar_mean']:.2f} ± {r['cvar_std']:.2f} |" for r in rows]
     write_atomic(out / "summary.md", "\n".join(lines) + "\n")
     _plot_summary(out / "summary.png", rows)
     return summary
@@ -266,10 +268,14 @@ def _plot_summary(path: Path, rows: list[dict]) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
     several_lrs = len({r["disc_lr"] for r in rows}) > 1
-    for alpha, disc_lr in dict.fromkeys((r["alpha"], r["disc_lr"]) for r in rows):
-        sel = [r for r in rows if (r["alpha"], r["disc_lr"]) == (alpha, disc_lr)]
+    curve = lambda r: (r["alpha"], r["disc_lr"], r["variant"])  # noqa: E731
+    for alpha, disc_lr, variant in dict.fromkeys(map(curve, rows)):
+        # every variant's curve starts from GAIL's point, which they share (members.grid)
+        sel = [r for r in rows if (r["alpha"], r["disc_lr"]) == (alpha, disc_lr)
+               and (r["variant"] == variant or r["lambda_cvar"] == 0)]
         lam = [r["lambda_cvar"] for r in sel]
-        label = f"α={alpha}" + (f", disc_lr={disc_lr}" if several_lrs else "")
+        label = (f"α={alpha}" + (f", disc_lr={disc_lr}" if several_lrs else "")
+                 + (f", {variant}" if variant else ""))
         for ax, key in zip(axes, ("return", "cvar"), strict=True):
             ax.errorbar(lam, [r[f"{key}_mean"] for r in sel], yerr=[r[f"{key}_std"] for r in sel],
                         marker="o", capsize=3, label=label)
@@ -279,6 +285,9 @@ def _plot_summary(path: Path, rows: list[dict]) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+VARIANT_KEYS = {k for v in VARIANTS.values() for k in v}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,7 +300,11 @@ class Grid:
     disc_lr: tuple[float, ...] | None = option(
         None, "the discriminator's Adam step sizes of the members, comma-separated; none: the "
         "task's preset", check=options.above(0))
-    seeds: int = option(1, "seeds of each (λ_CVaR, α, disc_lr): seed, seed+1, ...",
+    variant: tuple[str, ...] | None = option(
+        None, "the RAIL members' variants, comma-separated (paper, authors: config.VARIANTS), "
+        "each with every λ_CVaR > 0; GAIL (λ_CVaR = 0) trains once a seed; one value: the "
+        "trainer's variant=", choices=tuple(VARIANTS))
+    seeds: int = option(1, "seeds of each (λ_CVaR, α, disc_lr, variant): seed, seed+1, ...",
                         check=at_least(1))
 
 
@@ -316,6 +329,14 @@ def parse_sweep(argv: list[str]) -> tuple[Config, list[Member]]:
     written, that a new sweep's out= can hold it and that a resume has something to do."""
     own, rest = options.split(argv, Grid)
     g = options.parse(Grid, own)
+    variants = g.variant or (None,)
+    if len(variants) == 1 and variants[0] is not None:  # one variant: the run's own setting
+        rest, variants = [*rest, f"variant={variants[0]}"], (None,)
+    elif len(variants) > 1:
+        beside = [a.partition("=")[0] for a in rest if a.partition("=")[0] in VARIANT_KEYS]
+        if beside:
+            raise ConfigError(f"{beside[0]}: each of several variants sets it; give one "
+                              f"variant= to change its keys")
     cfg = parse_overrides(rest)
     if cfg.resume is not None:
         if own:
@@ -326,5 +347,7 @@ def parse_sweep(argv: list[str]) -> tuple[Config, list[Member]]:
         cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     rundir.check_out(Path(cfg.out), cfg.overwrite)
     seeds = [cfg.seed + i for i in range(g.seeds)]
-    return cfg, grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds,
-                     g.disc_lr or [cfg.disc_lr])
+    ms = grid(g.lambda_cvar or [cfg.lambda_cvar], g.alpha or [cfg.alpha], seeds,
+              g.disc_lr or [cfg.disc_lr], variants)
+    check_members(cfg, ms)
+    return cfg, ms

@@ -16,6 +16,11 @@ class HParams:
     lambda_cvar: jax.Array
     alpha: jax.Array
     disc_lr: jax.Array  # the discriminator's Adam step size
+    # the variant's choices (config.VARIANTS), 1.0 or 0.0, so that one sweep trains the paper's
+    # RAIL and the authors' side by side: ν's step scaled by λ_CVaR, and the discriminator's
+    # CVaR term the authors' (else eq. 8's)
+    nu_scale_by_lambda: jax.Array
+    disc_authors: jax.Array
 
 
 @struct.dataclass

@@ -70,7 +70,8 @@ def test_the_authors_term_raises_every_pairs_reward_where_eq_8_lowers_the_tails(
     state, ep = jax.jit(learner.make_phases(configs["none"], reacher, reacher_demos[0]).rollout)(state)
     for mode, cfg in configs.items():
         p = learner.make_phases(cfg, reacher, reacher_demos[0])
-        new, _, _, m = jax.jit(p.discriminator)(state, ep)
+        # the term is the state's setting (HParams), as a sweep's members hold theirs
+        new, _, _, m = jax.jit(p.discriminator)(state.replace(hp=learner.hparams(cfg)), ep)
         expert = expert_data.flat(expert_data.subsample(reacher_demos[0], cfg.expert_subsample))
         after[mode] = _mean_rewards(cfg, learner.make_nets(cfg, reacher), new, new.disc, ep, expert)
         if mode != "none":
@@ -116,3 +117,69 @@ def test_metrics_say_whether_the_term_acts(reacher, reacher_demos, nu, tail):
         assert m["train/disc_cvar_term"] == pytest.approx(-cfg.lambda_cvar * nu)
     else:
         assert m["train/cvar_weight_mean"] > 0.0
+
+
+def test_one_sweep_trains_gail_and_both_variants_each_as_its_own_run(reacher, reacher_demos):
+    """GAIL, RAIL as the paper has it and RAIL as the authors coded it, one vmapped program
+    (the variant's choices are traced leaves), each member as a run of its own configured by
+    variant=. A large ν step puts every trajectory in ν's tail at the second iteration, so the
+    two discriminator terms both act there and the variants part."""
+    from rail_jax import members
+    from rail_jax.config import VARIANTS
+
+    base = dataclasses.replace(EPISODES, nu_lr=1000.0).resolved()
+    ms = [members.Member(0.0, 0.9, 0, None, "paper"), members.Member(0.5, 0.9, 0, None, "paper"),
+          members.Member(0.5, 0.9, 0, None, "authors")]
+    states = members.init_states(base, reacher, ms)
+    step = jax.jit(members.make_step(base, reacher, reacher_demos[0], ms))
+    for _ in range(2):
+        states, together = step(states)
+    for i, m in enumerate(ms):
+        alone = dataclasses.replace(base, lambda_cvar=m.lambda_cvar, variant=m.variant,
+                                    **VARIANTS[m.variant])
+        s = learner.init_state(alone, reacher, jax.random.PRNGKey(0))
+        if i == 2:
+            assert 0.0 < float(s.nu) < 1.0  # the authors' draw
+        one = jax.jit(learner.make_train_step(alone, reacher, reacher_demos[0]))
+        for _ in range(2):
+            s, metrics = one(s)
+        for key in ("train/nu", "train/disc_loss", "train/disc_cvar_term", "train/kl",
+                    "train/cvar_tail_frac"):
+            np.testing.assert_allclose(together[key][i], metrics[key], rtol=1e-3, atol=1e-4,
+                                       err_msg=f"member {i} {key}")
+    assert together["train/cvar_tail_frac"][1] == together["train/cvar_tail_frac"][2] == 1.0
+    # eq. 8's −λ·H_α(R, ν), large with ν far below every R, against the authors' −λ·w·(the
+    # mean reward), w their weight (authors_disc_weights)
+    assert together["train/disc_cvar_term"][1] < 10 * together["train/disc_cvar_term"][2] < 0
+    assert together["train/disc_cvar_term"][0] == 0.0  # GAIL
+
+
+def test_a_sweep_over_variants_trains_gail_once_a_seed(tmp_path):
+    from rail_jax import members, runs
+    from rail_jax.config import ConfigError
+
+    cfg, ms = runs.parse_sweep(["env=hopper", "lambda_cvar=0,0.5", "variant=paper,authors",
+                                "seeds=2", f"out={tmp_path / 'new'}"])
+    assert [(m.lambda_cvar, m.variant, m.seed) for m in ms] == [
+        (0.0, "paper", 0), (0.0, "paper", 1), (0.5, "paper", 0), (0.5, "paper", 1),
+        (0.5, "authors", 0), (0.5, "authors", 1)]
+    assert members.member_config(cfg, ms[4]).nu_init == "uniform"
+    # one variant is the run's own setting, and a key given beside it still wins
+    cfg, ms = runs.parse_sweep(["env=hopper", "variant=authors", "nu_init=0.5",
+                                f"out={tmp_path / 'new'}"])
+    assert (cfg.variant, cfg.nu_init, cfg.disc_cvar_grad) == ("authors", 0.5, "authors")
+    assert [m.variant for m in ms] == [None]
+    with pytest.raises(ConfigError, match="nu_init: each of several variants sets it"):
+        runs.parse_sweep(["variant=paper,authors", "nu_init=0", f"out={tmp_path / 'new'}"])
+    with pytest.raises(ConfigError, match="variant: must be one of paper, authors"):
+        runs.parse_sweep(["variant=paper,theirs", f"out={tmp_path / 'new'}"])
+    # what one program cannot mix: ν₀ from the first batch beside a member's own ν₀
+    first_batch = dataclasses.replace(cfg, nu_init=None)
+    with pytest.raises(ConfigError, match="nu_init: the members differ"):
+        members.check_members(first_batch, [members.Member(0.5, 0.9, 0),
+                                            members.Member(0.5, 0.9, 0, None, "authors")])
+    episodes = dataclasses.replace(cfg, sampler="episodes", disc_cvar_grad="paper")
+    with pytest.raises(ConfigError, match="disc_cvar_grad: the members differ"):
+        members.check_members(episodes, [members.Member(0.5, 0.9, 0),
+                                         members.Member(0.5, 0.9, 0, None, "authors")])
+    members.check_members(episodes, [members.Member(0.5, 0.9, s) for s in range(2)])

@@ -58,3 +58,33 @@ def test_a_restored_state_placed_for_a_run_calls_the_fresh_states_program(tmp_pa
             step(s)
         assert step._cache_size() == 1
         step = jax.jit(lambda s: jax.tree.map(lambda x: x, s))
+
+
+def test_a_checkpoint_from_before_a_settings_field_restores_with_the_configs_value(tmp_path,
+                                                                                  reacher):
+    """A state saved before HParams held the variant's flags (the shipped Hopper expert's, a
+    user's older run) restores: a fresh state's flags fill in the missing fields (a resume), and
+    zeros where the state given has shapes only (policies.load)."""
+    import dataclasses
+
+    from rail_jax import learner
+    from rail_jax.config import Config
+
+    cfg = Config(env="reacher", num_envs=2, segment_steps=5, variant="authors",
+                 nu_scale_by_lambda=True, disc_cvar_grad="authors").resolved()
+    fresh = learner.init_state(cfg, reacher, jax.random.PRNGKey(0))
+    older = {f.name: getattr(fresh.hp, f.name) for f in dataclasses.fields(fresh.hp)
+             if f.name not in ("nu_scale_by_lambda", "disc_authors")}
+    with checkpoint.manager(tmp_path) as m:
+        checkpoint.save(m, 1, fresh.replace(hp=older, iteration=jnp.int32(1)))
+    restored = checkpoint.restore(tmp_path, fresh)
+    assert int(restored.iteration) == 1 and type(restored.hp) is type(fresh.hp)
+    assert (float(restored.hp.nu_scale_by_lambda), float(restored.hp.disc_authors)) == (1.0, 1.0)
+    assert float(restored.hp.lambda_cvar) == float(fresh.hp.lambda_cvar)
+    shapes = checkpoint.restore(tmp_path, jax.eval_shape(lambda: fresh))
+    assert (float(shapes.hp.nu_scale_by_lambda), float(shapes.hp.disc_authors)) == (0.0, 0.0)
+    # a checkpoint of today's state keeps its own values
+    with checkpoint.manager(tmp_path / "now") as m:
+        checkpoint.save(m, 1, fresh)
+    now = checkpoint.restore(tmp_path / "now", jax.eval_shape(lambda: fresh))
+    assert float(now.hp.disc_authors) == 1.0
