@@ -4,7 +4,7 @@ expert on the true return.
 
     python experiments/reproduce.py env=reacher [seeds=3] [episodes=50] [many=10000]
         [work=runs/reproduce-NAME] [out=experiments/results/NAME] [max_seconds=S] [until=N]
-        [last=K] [evaluate=false] [key=value ...]
+        [last=K] [evaluate=false] [variants=paper,authors] [key=value ...]
 
 Other key=value settings go to the trainer (num_envs, iterations, expert=...). The sweep resumes
 from its checkpoints if `work` already holds one, so a long training spans several commands;
@@ -26,6 +26,11 @@ The returns are kept in work/eval-cache as they are computed (`cached`), so an e
 that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
 out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3). `evaluate=false`
 trains to `iterations` and stops there; the same command without it then evaluates.
+
+`variants=paper,authors` trains RAIL as the paper has it and as its authors coded it beside
+GAIL, one arm each (`rail-paper`, `rail-authors`), in the one sweep (each RAIL member shares its
+GAIL twin's initial state, sampling keys and evaluation episodes); each arm is tabled against
+GAIL as RAIL is without it, under the results' `arms`.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import jax
 import numpy as np
 
 from rail_jax import checkpoint, envs, options, policies, provenance, report, runs
-from rail_jax.config import Config, ConfigError, parse_overrides
+from rail_jax.config import VARIANTS, Config, ConfigError, parse_overrides
 from rail_jax.demonstrations import SHIPPED
 from rail_jax.demonstrations import for_config as load_demos
 from rail_jax.options import at_least, option
@@ -61,15 +66,27 @@ class Args:
     until: int | None = option(None, "stop training at this iteration", check=at_least(1))
     last: int = option(1, "evaluate the last this many checkpoints, pooled", check=at_least(1))
     evaluate: bool = option(True, "evaluate once trained")
+    variants: tuple[str, ...] | None = option(
+        None, "RAIL's variants, one arm each beside GAIL (paper, authors); none: one RAIL arm, "
+        "the trainer's variant=", choices=tuple(VARIANTS))
+
+
+def arm(m) -> str:
+    """A member's arm: gail, rail, or rail-VARIANT in a sweep over variants."""
+    if m.lambda_cvar == 0.0:
+        return "gail"
+    return "rail" if getattr(m, "variant", None) is None else f"rail-{m.variant}"
 
 
 def train(argv: list[str], env: str, seeds: int, work: Path, max_seconds: float | None,
-          command: str, until: int | None = None):
+          command: str, until: int | None = None, variants: tuple[str, ...] | None = None):
     if (work / "sweep.json").is_file():
         cfg, ms = runs.parse_sweep([f"resume={work}"] + [a for a in argv if a.startswith("iterations=")])
     else:
         lam = envs.task(env).lambda_cvar
-        cfg, ms = runs.parse_sweep(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}"])
+        arms = [f"variant={','.join(variants)}"] if variants else []
+        cfg, ms = runs.parse_sweep(argv + [f"lambda_cvar=0,{lam}", f"seeds={seeds}", f"out={work}",
+                                           *arms])
     done = runs.train_sweep(cfg, ms, load_demos(cfg), max_seconds=max_seconds, command=command,
                      until=until) is not None
     return cfg, ms, done
@@ -148,9 +165,8 @@ def returns(cfg, ms, work: Path, counts: list[int], expert_dir: Path, last: int 
         m = n * len(seeds)
         t = {"expert": cached(cache, fingerprint("expert", m, key, expert.params),
                               partial(policies.returns, expert, m, key, False), used)}
-        for name, is_gail in (("gail", True), ("rail", False)):
-            t[name] = {m.seed: np.concatenate(p) for m, p in zip(ms, per, strict=True)
-                       if (m.lambda_cvar == 0.0) == is_gail}
+        for m, p in zip(ms, per, strict=True):
+            t.setdefault(arm(m), {})[m.seed] = np.concatenate(p)
         out.append(t)
     return out
 
@@ -181,14 +197,22 @@ def table(rets: dict, alpha: float) -> dict:
     return out
 
 
-def cvar_activity(work: Path, ms) -> dict:
-    """Per RAIL seed, how much the CVaR term acted: the iterations whose policy weights
+def tables(rets: dict, alpha: float) -> dict:
+    """`table` of each RAIL arm against GAIL: the one arm's as it is, or several under `arms`."""
+    names = [k for k in rets if k not in ("expert", "gail")]
+    one = {a: table({"expert": rets["expert"], "gail": rets["gail"], "rail": rets[a]}, alpha)
+           for a in names}
+    return one["rail"] if names == ["rail"] else {"arms": one}
+
+
+def cvar_activity(work: Path, ms, which: str = "rail") -> dict:
+    """Per seed of the RAIL arm `which`, how much the CVaR term acted: the iterations whose policy weights
     λ/(1−α)·(R − ν)⁺ were not all zero, the last of them, and the final ν and mean trajectory
     cost R (the weights act only where R ≥ ν, so ν far below R's range, or above it, means
     RAIL trained as GAIL)."""
     out = {}
     for i, m in enumerate(ms):
-        if m.lambda_cvar == 0.0:
+        if arm(m) != which:
             continue
         rows = [json.loads(x) for x in open(work / f"member-{i:02d}" / "metrics.jsonl")]
         active = [r["iteration"] for r in rows if r["train/cvar_weight_mean"] > 0]
@@ -200,11 +224,13 @@ def cvar_activity(work: Path, ms) -> dict:
 
 
 def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict,
-             steps: list[int] | None = None) -> str:
+             steps: list[int] | None = None, which: str = "rail") -> str:
+    """Tables 2 and 3 of one RAIL arm (`which`, shown as its rail rows) against GAIL."""
     def cell(x):
         return f"{x['value']:.2f} [{x['ci95'][0]:.2f}, {x['ci95'][1]:.2f}]"
 
-    lines = [f"## {env}: Table 2 (cost = −return; 95% bootstrap intervals)", ""]
+    title = env if which == "rail" else f"{env}, {which} against GAIL"
+    lines = [f"## {title}: Table 2 (cost = −return; 95% bootstrap intervals)", ""]
     if steps and len(steps) > 1:
         lines += [f"Each imitator's episodes come from its checkpoints of iterations "
                   f"{', '.join(map(str, sorted(steps)))}, split evenly.", ""]
@@ -293,10 +319,11 @@ def training_curves(path: Path, work: Path, ms) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name, is_gail in (("GAIL", True), ("RAIL", False)):
+    for which in dict.fromkeys(map(arm, ms)):
+        name = which.upper().replace("-", " ")
         runs = [[-json.loads(x)["train/return_mean"] for x in open(work / f"member-{i:02d}" /
                                                                      "metrics.jsonl")]
-                for i, m in enumerate(ms) if (m.lambda_cvar == 0.0) == is_gail]
+                for i, m in enumerate(ms) if arm(m) == which]
         c = np.mean(np.array([r[:min(map(len, runs))] for r in runs]), axis=0)
         line, = ax.plot(np.arange(1, len(c) + 1), c, alpha=0.3, label=name)
         if len(c) >= 21:
@@ -319,11 +346,13 @@ def main(argv: list[str]) -> int:
     seeds, n, many, n_last, until, max_seconds = a.seeds, a.episodes, a.many, a.last, a.until, a.max_seconds
     if min(n, many) < n_last:  # before training, which an evaluation refused afterwards wastes
         raise ConfigError(f"last={n_last} needs at least as many episodes, got episodes={n} many={many}")
+    if a.variants and any(x.startswith("variant=") for x in rest):
+        raise ConfigError("variant: give variants= (one RAIL arm each) or variant=, not both")
     work = Path(a.work or f"runs/reproduce-{env}")
     out = Path(a.out or f"experiments/results/{env}")
     out.mkdir(parents=True, exist_ok=True)
     command = "python experiments/reproduce.py " + " ".join(argv)
-    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until)
+    cfg, ms, done = train(rest, env, seeds, work, max_seconds, command, until, a.variants)
     last = json.loads((work / "member-00" / "metrics.jsonl").read_text().splitlines()[-1])
     if not done:
         print(f"stopped at iteration {last['iteration']} of {cfg.iterations} (max_seconds or until); "
@@ -338,11 +367,19 @@ def main(argv: list[str]) -> int:
     used: list = []
     rets, rets_many = returns(cfg, ms, work, [n, many], expert_dir, n_last, work / "eval-cache", used)
     t0 = time.time()
-    t, t_many = table(rets, cfg.alpha), table(rets_many, cfg.alpha)
+    t, t_many = tables(rets, cfg.alpha), tables(rets_many, cfg.alpha)
     print(f"tables in {time.time() - t0:.0f} s", flush=True)
-    activity = cvar_activity(work, ms)
-    result = {**t, "seeds": sorted({m.seed for m in ms}), "episodes": n,
-              f"episodes_{many}": t_many, "cvar_activity": activity,
+    names = [k for k in rets if k not in ("expert", "gail")]
+    activity = {which: cvar_activity(work, ms, which) for which in names}
+    if "arms" in t:  # each arm with its own large-sample table and CVaR activity
+        figures = {"arms": {which: {**t["arms"][which], f"episodes_{many}": t_many["arms"][which],
+                                    "cvar_activity": activity[which]} for which in names}}
+        md = "\n".join(markdown(env, t["arms"][w], t_many["arms"][w], n, many, activity[w], steps, w)
+                       for w in names)
+    else:
+        figures = {**t, f"episodes_{many}": t_many, "cvar_activity": activity["rail"]}
+        md = markdown(env, t, t_many, n, many, activity["rail"], steps)
+    result = {**figures, "seeds": sorted({m.seed for m in ms}), "episodes": n,
               "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "evaluated_iterations": sorted(steps),
               "num_envs": cfg.num_envs,
@@ -354,7 +391,7 @@ def main(argv: list[str]) -> int:
               **provenance.record(command),
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
-    (out / "table.md").write_text(markdown(env, t, t_many, n, many, activity, steps))
+    (out / "table.md").write_text(md)
     histogram(out / "histogram.png", pooled(rets_many))
     training_curves(out / "training.png", work, ms)
     print((out / "table.md").read_text())

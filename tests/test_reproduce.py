@@ -160,8 +160,34 @@ def test_tail_cut_is_two_sigma_unless_nothing_lies_beyond():
     (["episodes=2", "last=3"], "last=3 needs at least as many episodes"),
     (["many=2", "last=3"], "last=3 needs at least as many episodes"),
     (["evaluate=no"], "evaluate: expected true or false"),
+    (["variants=paper,authors", "variant=authors"], "variant: give variants= .* or variant=, not both"),
+    (["variants=paper,theirs"], "variants: must be one of paper, authors"),
 ])
 def test_main_refuses_bad_arguments_before_training(tmp_path, monkeypatch, args, match):
     monkeypatch.setattr(reproduce.runs, "train_sweep", lambda *a, **kw: pytest.fail("trained"))
     with pytest.raises(ConfigError, match=match):
         reproduce.main(["env=reacher", f"work={tmp_path / 'w'}", f"out={tmp_path / 'o'}", *args])
+
+
+def test_variants_train_as_arms_beside_gail_each_tabled_against_it(tmp_path):
+    """GAIL, rail-paper and rail-authors of two seeds in one sweep. In two iterations neither
+    variant's ν (0, and the authors' draw in [0, 1)) has come down to any R < 0, so the CVaR
+    term has acted on nothing and every RAIL member must still be its GAIL twin: equal
+    policies, rolled out with the same random numbers, give GR exactly 0 in both arms."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    assert reproduce.main(["env=reacher", "seeds=2", "episodes=4", "many=4", "num_envs=4",
+                           "segment_steps=50", "iterations=2", "variants=paper,authors",
+                           f"work={work}", f"out={out}"]) == 0
+    members = json.loads((work / "sweep.json").read_text())["members"]
+    assert [(m["lambda_cvar"], m["variant"]) for m in members] == [
+        (0.0, "paper")] * 2 + [(0.25, "paper")] * 2 + [(0.25, "authors")] * 2
+    t = json.loads((out / "table.json").read_text())
+    assert set(t["arms"]) == {"rail-paper", "rail-authors"} and "gr_cvar" not in t
+    for which, arm in t["arms"].items():
+        assert set(arm["per_seed"]) == {"0", "1"} and arm["cvar_activity"].keys() == {"0", "1"}
+        assert all(a["active_iterations"] == 0 for a in arm["cvar_activity"].values())
+        for s in ("0", "1"):
+            assert arm["per_seed"][s]["gr_cvar"]["value"] == 0.0, (which, s)
+        assert arm["across_seeds"]["gr_cvar"]["p_wilcoxon"] == 1.0  # no non-zero seed
+    md = (out / "table.md").read_text()
+    assert "reacher, rail-paper against GAIL" in md and "reacher, rail-authors against GAIL" in md
