@@ -15,6 +15,10 @@ experiment (its config but for the seed, the evaluated iterations, the episode c
 and evaluated again on other seeds, so a replication narrows the interval over seeds. It has no
 pooled figure, since the tables keep no episodes to pool.
 
+A table of several RAIL arms (`reproduce.py variants=paper,authors`) gives a row per arm,
+`NAME/rail-paper` and `NAME/rail-authors`, each against the GAIL the table trained with them;
+`join` and `holm` name those rows like any other.
+
 `holm=A,B,C` adds Holm's adjustment of those rows' one-sided p-values (`holm`): each task's
 row tests the paper's claim for that task, and the pre-registered batches (Hopper, Walker2d,
 HalfCheetah) report the adjustment over the tasks tested so far.
@@ -51,6 +55,14 @@ def same_experiment(table: dict) -> dict:
     # tables from before `last=K` were evaluated on their last checkpoint alone
     return {"config": config, "episodes": many,
             "evaluated_iterations": table.get("evaluated_iterations") or [table["iterations"]]}
+
+
+def arm_tables(name: str, table: dict) -> dict:
+    """One table per RAIL arm of a table that holds several (NAME/ARM), the sweep's record
+    (seeds, envs, cards, config) shared; a table of one RAIL arm as it is."""
+    if "arms" not in table:
+        return {name: table}
+    return {f"{name}/{a}": {**table, **arm} for a, arm in table["arms"].items()}
 
 
 def _check_names(arg: str, sep: str, names: list[str], known: dict, what: str) -> None:
@@ -117,7 +129,7 @@ def markdown(rows: dict, adjusted: dict | None = None) -> str:
                      f"{r['episodes']:,} | {len(r['seeds'])} | {cell(p['gr_cvar'])} | "
                      f"{cell(a['gr_cvar'])} | {per} | {cell(p['gr_var'])} | {cell(a['gr_var'])} | {tests} |")
     if adjusted:
-        lines += ["", f"Holm-adjusted one-sided p of GR-CVaR > 0 over {len(adjusted['runs'])} tasks:", "",
+        lines += ["", f"Holm-adjusted one-sided p of GR-CVaR > 0 over {len(adjusted['runs'])} rows:", "",
                   "| run | p Wilcoxon | Holm | p t | Holm |", "| --- | --- | --- | --- | --- |"]
         for n in adjusted["runs"]:
             ps = [f"{rows[n]['across_seeds']['gr_cvar'][t]:.3f} | {adjusted[t][n]:.3f}"
@@ -140,8 +152,9 @@ def main(argv: list[str]) -> int:
         return 0
     try:
         args = dataclasses.asdict(parse(Args, argv))
-        tables = {f.parent.name: t for f in sorted(Path(args["results"]).glob("*/table.json"))
-                  if len((t := json.loads(f.read_text())).get("seeds", [])) >= 2}
+        tables = {n: a for f in sorted(Path(args["results"]).glob("*/table.json"))
+                  if len((t := json.loads(f.read_text())).get("seeds", [])) >= 2
+                  for n, a in arm_tables(f.parent.name, t).items()}
         if not tables:
             raise ValueError(f"no table.json with two or more seeds under {args['results']}")
         rows = {name: summarize(t) for name, t in tables.items()}

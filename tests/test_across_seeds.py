@@ -117,3 +117,27 @@ def test_holm_rows_adjust_the_named_tasks_primary_tests(tmp_path):
     assert "| task-a |" in out.with_suffix(".md").read_text().split("Holm-adjusted")[1]
     for bad in ("task-a", "task-a,nothing"):
         assert across_seeds.main([f"results={res}", f"out={out}", f"holm={bad}"]) == 2
+
+
+def test_a_table_of_several_rail_arms_gives_a_row_per_arm_for_holm(tmp_path):
+    """reproduce.py variants=paper,authors writes one table with each arm under `arms`: each
+    arm is a row of its own (NAME/ARM) with the sweep's seeds, envs and cards."""
+    res = tmp_path / "results"
+    both = _experiment([0, 1, 2], [])
+    del both["episodes_1000"]
+    both["arms"] = {"rail-paper": {"episodes_1000": _tab([1.0, 2.0, 3.0])},
+                    "rail-authors": {"episodes_1000": _tab([-4.0, 5.0, 8.0])}}
+    _write(res, {"walker2d": both, "hopper": _experiment([0, 1], [1.0, 2.0])})
+    out = tmp_path / "summary"
+    assert across_seeds.main([f"results={res}", f"out={out}",
+                              "holm=walker2d/rail-paper,walker2d/rail-authors,hopper"]) == 0
+    summary = json.loads(out.with_suffix(".json").read_text())
+    rows = summary["runs"]
+    assert set(rows) == {"walker2d/rail-paper", "walker2d/rail-authors", "hopper"}
+    assert rows["walker2d/rail-paper"]["per_seed"]["gr_cvar"] == [1.0, 2.0, 3.0]
+    assert rows["walker2d/rail-authors"]["per_seed"]["gr_cvar"] == [-4.0, 5.0, 8.0]
+    assert rows["walker2d/rail-authors"]["seeds"] == [0, 1, 2]
+    assert rows["walker2d/rail-authors"]["num_envs"] == 64
+    assert summary["holm"]["runs"] == ["walker2d/rail-paper", "walker2d/rail-authors", "hopper"]
+    assert "over 3 rows" in out.with_suffix(".md").read_text()
+    assert across_seeds.main([f"results={res}", f"out={out}", "holm=walker2d,hopper"]) == 2
