@@ -33,10 +33,9 @@ from pathlib import Path
 
 from rail_jax import provenance, report
 from rail_jax.options import help_text, option, parse, wants_help
+from rail_jax.report import holm, same_experiment
 
 KEYS = ("gr_var", "gr_cvar")
-# what may differ between tables that `join` treats as one experiment
-PER_RUN = ("seed", "out", "resume")
 
 
 def summarize(table: dict) -> dict:
@@ -47,14 +46,6 @@ def summarize(table: dict) -> dict:
             "trained_on": sorted({seg["card"] for seg in table["training"]}),
             "pooled": {k: t[k] for k in KEYS}, "per_seed": per,
             "across_seeds": {k: report.across_runs(v) for k, v in per.items()}}
-
-
-def same_experiment(table: dict) -> dict:
-    many = max(int(k[9:]) for k in table if k.startswith("episodes_"))
-    config = {k: v for k, v in table["config"].items() if k not in PER_RUN}
-    # tables from before `last=K` were evaluated on their last checkpoint alone
-    return {"config": config, "episodes": many,
-            "evaluated_iterations": table.get("evaluated_iterations") or [table["iterations"]]}
 
 
 def arm_tables(name: str, table: dict) -> dict:
@@ -91,17 +82,6 @@ def join(tables: dict, names: list[str]) -> dict:
             "trained_on": sorted({c for r in rows for c in r["trained_on"]}),
             "pooled": None, "per_seed": per, "joins": names,
             "across_seeds": {k: report.across_runs(v) for k, v in per.items()}}
-
-
-def holm(ps: dict[str, float]) -> dict[str, float]:
-    """Holm's step-down adjusted p-values: a hypothesis's is the smallest level at which Holm's
-    procedure (reject the k-th smallest p while it is at most level / (m − k + 1)) rejects it,
-    which bounds the chance of any false rejection among the m by that level."""
-    adjusted, running = {}, 0.0
-    for k, name in enumerate(sorted(ps, key=ps.get)):
-        running = max(running, min(1.0, (len(ps) - k) * ps[name]))
-        adjusted[name] = running
-    return adjusted
 
 
 def holm_rows(rows: dict, names: list[str]) -> dict:

@@ -24,7 +24,9 @@ checkpoints a member holds: a command stopped by max_seconds or until among them
 checkpoint there, which the evaluation then pools too.
 The returns are kept in work/eval-cache as they are computed (`cached`), so an evaluation
 that a command's time limit cuts off goes on from there in the next. Writes out/table.json,
-out/table.md, out/histogram.png (Figure 1) and out/training.png (Figure 3). `evaluate=false`
+out/table.md, out/histogram.png (Figure 1), out/training.png (Figure 3), and each member's
+`many` episodes' returns and training curve, keyed ARM_seedS, in out/returns.npz (with the
+expert's as `expert`) and out/curves.npz, for figures over several tables. `evaluate=false`
 trains to `iterations` and stops there; the same command without it then evaluates.
 
 `variants=paper,authors` trains RAIL as the paper has it and as its authors coded it beside
@@ -47,7 +49,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rail_jax import checkpoint, envs, options, policies, provenance, report, runs
+from rail_jax import checkpoint, envs, figures, options, policies, provenance, report, runs
 from rail_jax.config import VARIANTS, Config, ConfigError, parse_overrides
 from rail_jax.demonstrations import SHIPPED
 from rail_jax.demonstrations import for_config as load_demos
@@ -272,68 +274,14 @@ def markdown(env: str, t: dict, t_many: dict, n: int, many: int, activity: dict,
     return "\n".join(lines) + "\n"
 
 
-def tail_cut(costs: np.ndarray) -> tuple[float, str]:
-    """Where Figure 1's inset starts: mean + 2σ of all episodes' costs, as in the paper, unless
-    fewer than 1 % of them lie beyond it, then at their worst 1 %. A cost bounded above
-    (Walker2d's returns stay above about 0) with a long lower tail can leave no episode past
-    mean + 2σ at all."""
-    cut = costs.mean() + 2 * costs.std()
-    if (costs >= cut).mean() >= 0.01:
-        return float(cut), "tail beyond mean + 2σ"
-    return float(np.quantile(costs, 0.99)), "worst 1 % (none beyond mean + 2σ)"
-
-
-def histogram(path: Path, rets: dict) -> None:
-    """Figure 1: trajectory-cost histograms, with an inset on the tail (`tail_cut`)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    costs = {k: -v for k, v in rets.items()}
-    every = np.concatenate(list(costs.values()))
-    bins = np.linspace(every.min(), every.max(), 60)
-    for name, c in costs.items():
-        ax.hist(c, bins=bins, alpha=0.45, label=name)
-    ax.set(xlabel="trajectory cost (−return)", ylabel="episodes")
-    ax.legend(loc="upper left")
-    cut, title = tail_cut(every)
-    inset = ax.inset_axes([0.55, 0.45, 0.42, 0.5])
-    # bins of their own: the tail can lie inside one of the main histogram's
-    tail = np.linspace(cut, every.max(), 30)
-    for name, c in costs.items():
-        inset.hist(c[c >= cut], bins=tail, alpha=0.6, label=name)
-    inset.set_title(title, fontsize=8)
-    inset.tick_params(labelsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def training_curves(path: Path, work: Path, ms) -> None:
-    """Figure 3: mean true trajectory cost over iterations, raw and moving average of 21."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for which in dict.fromkeys(map(arm, ms)):
-        name = which.upper().replace("-", " ")
-        runs = [[-json.loads(x)["train/return_mean"] for x in open(work / f"member-{i:02d}" /
-                                                                     "metrics.jsonl")]
-                for i, m in enumerate(ms) if arm(m) == which]
-        c = np.mean(np.array([r[:min(map(len, runs))] for r in runs]), axis=0)
-        line, = ax.plot(np.arange(1, len(c) + 1), c, alpha=0.3, label=name)
-        if len(c) >= 21:
-            ma = np.convolve(c, np.ones(21) / 21, mode="valid")
-            ax.plot(np.arange(11, len(c) - 9), ma, color=line.get_color(), label=f"{name} (MA 21)")
-    ax.set(xlabel="iteration", ylabel="mean trajectory cost (−return), mean over seeds")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def training_curves(work: Path, ms) -> dict[str, list[np.ndarray]]:
+    """Per arm, each member's mean training return per iteration (its metrics.jsonl)."""
+    out: dict[str, list[np.ndarray]] = {}
+    for i, m in enumerate(ms):
+        rows = open(work / f"member-{i:02d}" / "metrics.jsonl")
+        out.setdefault(arm(m), []).append(
+            np.array([json.loads(x)["train/return_mean"] for x in rows], dtype=np.float32))
+    return out
 
 
 def main(argv: list[str]) -> int:
@@ -372,14 +320,14 @@ def main(argv: list[str]) -> int:
     names = [k for k in rets if k not in ("expert", "gail")]
     activity = {which: cvar_activity(work, ms, which) for which in names}
     if "arms" in t:  # each arm with its own large-sample table and CVaR activity
-        figures = {"arms": {which: {**t["arms"][which], f"episodes_{many}": t_many["arms"][which],
+        tabled = {"arms": {which: {**t["arms"][which], f"episodes_{many}": t_many["arms"][which],
                                     "cvar_activity": activity[which]} for which in names}}
         md = "\n".join(markdown(env, t["arms"][w], t_many["arms"][w], n, many, activity[w], steps, w)
                        for w in names)
     else:
-        figures = {**t, f"episodes_{many}": t_many, "cvar_activity": activity["rail"]}
+        tabled = {**t, f"episodes_{many}": t_many, "cvar_activity": activity["rail"]}
         md = markdown(env, t, t_many, n, many, activity["rail"], steps)
-    result = {**figures, "seeds": sorted({m.seed for m in ms}), "episodes": n,
+    result = {**tabled, "seeds": sorted({m.seed for m in ms}), "episodes": n,
               "lambda_cvar": cfg.lambda_cvar,
               "iterations": cfg.iterations, "evaluated_iterations": sorted(steps),
               "num_envs": cfg.num_envs,
@@ -392,8 +340,16 @@ def main(argv: list[str]) -> int:
               "config": dataclasses.asdict(cfg)}
     (out / "table.json").write_text(json.dumps(result, indent=2))
     (out / "table.md").write_text(md)
-    histogram(out / "histogram.png", pooled(rets_many))
-    training_curves(out / "training.png", work, ms)
+    curves = training_curves(work, ms)
+    # each member's episodes and curve, small, for figures over several such tables
+    np.savez_compressed(out / "returns.npz", **{"expert": rets_many["expert"]}, **{
+        f"{k}_seed{s}": r for k, v in rets_many.items() if k != "expert" for s, r in v.items()})
+    np.savez_compressed(out / "curves.npz", **{
+        f"{k}_seed{m.seed}": c for k, cs in curves.items()
+        for m, c in zip([m for m in ms if arm(m) == k], cs, strict=True)})
+    figures.histogram(out / "histogram.png", pooled(rets_many))
+    figures.convergence(out / "training.png",
+                        {k.upper().replace("-", " "): v for k, v in curves.items()})
     print((out / "table.md").read_text())
     print(f"wrote {out}/ (table.json, table.md, histogram.png, training.png)")
     return 0

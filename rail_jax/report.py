@@ -108,6 +108,31 @@ def across_runs(values) -> dict:
             "p_wilcoxon": float(p_w), "p_t": float(p_t)}
 
 
+def holm(ps: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjusted p-values: a hypothesis's is the smallest level at which Holm's
+    procedure (reject the k-th smallest p while it is at most level / (m − k + 1)) rejects it,
+    which bounds the chance of any false rejection among the m by that level."""
+    adjusted, running = {}, 0.0
+    for k, name in enumerate(sorted(ps, key=ps.get)):
+        running = max(running, min(1.0, (len(ps) - k) * ps[name]))
+        adjusted[name] = running
+    return adjusted
+
+
+# what may differ between result tables of one experiment trained again on other seeds
+PER_RUN = ("seed", "out", "resume")
+
+
+def same_experiment(table: dict) -> dict:
+    """What two `experiments/reproduce.py` tables of one experiment share: the config but for
+    the seed and paths, the largest episode count and the evaluated iterations."""
+    many = max(int(k[9:]) for k in table if k.startswith("episodes_"))
+    config = {k: v for k, v in table["config"].items() if k not in PER_RUN}
+    # tables from before `last=K` were evaluated on their last checkpoint alone
+    return {"config": config, "episodes": many,
+            "evaluated_iterations": table.get("evaluated_iterations") or [table["iterations"]]}
+
+
 def table(rep: dict) -> str:
     keys = ("mean_return", "std_return", "var", "cvar", "rel_var", "rel_cvar")
     lines = ["agent    " + "".join(f"{k:>28}" for k in keys)]

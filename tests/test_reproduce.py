@@ -14,6 +14,7 @@ from rail_jax.config import ConfigError
 from rail_jax.demonstrations import SHIPPED
 
 reproduce = load("reproduce")
+decisive = load("decisive")
 
 
 def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch):
@@ -48,6 +49,10 @@ def test_reproduce_resumes_then_writes_tables_and_figures(tmp_path, monkeypatch)
     assert [json.loads(r)["iteration"] for r in rows] == [1, 2]
     for f in ("table.md", "histogram.png", "training.png"):
         assert (out / f).stat().st_size > 0
+    with np.load(out / "returns.npz") as r, np.load(out / "curves.npz") as c:
+        assert sorted(r) == ["expert", "gail_seed0", "rail_seed0"] and sorted(c) == sorted(r)[1:]
+        assert r["gail_seed0"].shape == (8,) and r["expert"].shape == (8,)
+        assert np.array_equal(c["rail_seed0"], [json.loads(x)["train/return_mean"] for x in rows])
     for tab in (t, t["episodes_8"]):
         assert set(tab["per_seed"]) == {"0"}
         assert {"gail", "rail", "gr_var", "gr_cvar"} == set(tab["per_seed"]["0"])
@@ -144,18 +149,6 @@ def test_table_summarizes_gr_across_seeds():
     assert "across_seeds" not in one
 
 
-def test_tail_cut_is_two_sigma_unless_nothing_lies_beyond():
-    normal = np.random.default_rng(0).normal(size=100_000)
-    cut, title = reproduce.tail_cut(normal)
-    assert cut == pytest.approx(normal.mean() + 2 * normal.std()) and "2σ" in title
-    # Walker2d's shape: most episodes near the bound 0, a long run of falls far below it
-    walker = np.concatenate([np.full(6_000, -5_600.0), np.linspace(-2_000.0, 0.0, 4_000)])
-    assert (walker >= walker.mean() + 2 * walker.std()).sum() == 0
-    cut, title = reproduce.tail_cut(walker)
-    assert cut == pytest.approx(np.quantile(walker, 0.99)) and title.startswith("worst 1 %")
-    assert (walker >= cut).sum() == 100
-
-
 @pytest.mark.parametrize("args, match", [
     (["episodes=2", "last=3"], "last=3 needs at least as many episodes"),
     (["many=2", "last=3"], "last=3 needs at least as many episodes"),
@@ -169,11 +162,13 @@ def test_main_refuses_bad_arguments_before_training(tmp_path, monkeypatch, args,
         reproduce.main(["env=reacher", f"work={tmp_path / 'w'}", f"out={tmp_path / 'o'}", *args])
 
 
-def test_variants_train_as_arms_beside_gail_each_tabled_against_it(tmp_path):
+def test_variants_train_as_arms_beside_gail_each_tabled_against_it_then_combined(tmp_path):
     """GAIL, rail-paper and rail-authors of two seeds in one sweep. In two iterations neither
     variant's ν (0, and the authors' draw in [0, 1)) has come down to any R < 0, so the CVaR
     term has acted on nothing and every RAIL member must still be its GAIL twin: equal
-    policies, rolled out with the same random numbers, give GR exactly 0 in both arms."""
+    policies, rolled out with the same random numbers, give GR exactly 0 in both arms. A second
+    batch of the same experiment (seeds 2 and 3) and experiments/decisive.py then table all four
+    seeds per arm, with Holm over both arms."""
     work, out = tmp_path / "work", tmp_path / "out"
     assert reproduce.main(["env=reacher", "seeds=2", "episodes=4", "many=4", "num_envs=4",
                            "segment_steps=50", "iterations=2", "variants=paper,authors",
@@ -191,3 +186,36 @@ def test_variants_train_as_arms_beside_gail_each_tabled_against_it(tmp_path):
         assert arm["across_seeds"]["gr_cvar"]["p_wilcoxon"] == 1.0  # no non-zero seed
     md = (out / "table.md").read_text()
     assert "reacher, rail-paper against GAIL" in md and "reacher, rail-authors against GAIL" in md
+    # a second batch of the same experiment on seed 2, then issue 78's combination of both
+    res = tmp_path / "decisive"
+    res.mkdir()
+    out.rename(res / "batch-a")
+    assert reproduce.main(["env=reacher", "seeds=2", "seed=2", "episodes=4", "many=4", "num_envs=4",
+                           "segment_steps=50", "iterations=2", "variants=paper,authors",
+                           f"work={tmp_path / 'work-b'}", f"out={res / 'batch-b'}"]) == 0
+    assert decisive.main([f"results={res}"]) == 0
+    c = json.loads((res / "reacher.json").read_text())
+    assert c["seeds"] == [0, 1, 2, 3] and c["batches"] == ["batch-a", "batch-b"]
+    assert set(c["arms"]) == {"rail-paper", "rail-authors"} and c["episodes"] == 4
+    b = json.loads((res / "batch-b" / "table.json").read_text())
+    for which, arm in c["arms"].items():
+        two = b["arms"][which]["episodes_4"]["per_seed"]["2"]
+        assert arm["per_seed"]["2"]["gail"]["cvar"] == two["gail"]["cvar"]["value"]
+        assert arm["per_seed"]["2"]["mean_return_change"] == 0.0  # the twins are still equal
+        assert arm["across_seeds"]["gr_cvar"]["runs"] == 4
+        assert arm["across_seeds"]["gr_cvar"]["p_wilcoxon"] == 1.0
+    fam = json.loads((res / "family.json").read_text())
+    assert fam["tests"] == ["reacher/rail-authors", "reacher/rail-paper"]
+    assert fam["p_wilcoxon"]["holm"] == {k: 1.0 for k in fam["tests"]}
+    md = (res / "reacher.md").read_text()
+    assert md.count("| 2 | ") == 2 and "## rail-authors" in md
+    assert all((res / f"reacher-{f}.png").stat().st_size > 0 for f in ("histogram", "convergence"))
+    # refused: batches of another experiment, shared seeds, a batch without its episodes
+    t = json.loads((res / "batch-b" / "table.json").read_text())
+    for bad in ({**t, "config": {**t["config"], "iterations": 3}}, {**t, "seeds": [1]}):
+        (res / "batch-b" / "table.json").write_text(json.dumps(bad))
+        assert decisive.main([f"results={res}"]) == 2
+    (res / "batch-b" / "table.json").write_text(json.dumps(t))
+    (res / "batch-b" / "returns.npz").unlink()
+    assert decisive.main([f"results={res}"]) == 2
+    assert decisive.main([f"results={tmp_path / 'nothing'}"]) == 2
