@@ -77,7 +77,9 @@ def combine(task: str, tables: dict[str, dict]) -> dict:
         arms[a] = {"per_seed": {str(s): per_seed[str(s)] for s in sorted(seeds)},
                    "across_seeds": {k: report.across_runs([r[k] for r in rows])
                                     for k in ("gr_cvar", "gr_var", "mean_return_change")},
-                   "cvar_activity": {str(s): activity[str(s)] for s in sorted(seeds)}}
+                   "cvar_activity": {str(s): activity[str(s)] for s in sorted(seeds)},
+                   # RAIL equal to its twin (the term never acted): dropped by the signed-rank test
+                   "gr_cvar_zero_seeds": sum(r["gr_cvar"] == 0.0 for r in rows)}
     t0 = tables[names[0]]
     return {"task": task, "seeds": sorted(seeds), "arms": arms, "episodes": one["episodes"],
             "evaluated_iterations": one["evaluated_iterations"], "iterations": t0["iterations"],
@@ -100,8 +102,10 @@ def markdown(c: dict, fam: dict) -> str:
     def ci(x, f="{:+.1f}"):
         return f"{f.format(x['value'])} [{f.format(x['ci95'][0])}, {f.format(x['ci95'][1])}]"
 
+    ss = c["seeds"]
+    seeds = f"{ss[0]}–{ss[-1]}" if ss == list(range(ss[0], ss[-1] + 1)) else ", ".join(map(str, ss))
     lines = [f"# {c['task']}: GAIL against RAIL as published and as coded", "",
-             f"Seeds {c['seeds'][0]}–{c['seeds'][-1]} ({len(c['seeds'])}), λ_CVaR {c['lambda_cvar']}, "
+             f"Seeds {seeds} ({len(c['seeds'])}), λ_CVaR {c['lambda_cvar']}, "
              f"{c['iterations']} iterations; {c['episodes']:,} stochastic episodes per imitator and "
              f"seed from its checkpoints of iterations {', '.join(map(str, c['evaluated_iterations']))}. "
              "GR in %, above 0 when RAIL's cost tail is lighter than its GAIL twin's; "
@@ -110,7 +114,8 @@ def markdown(c: dict, fam: dict) -> str:
         x, key = arm["across_seeds"], f"{c['task']}/{a}"
         lines += [f"## {a}", "",
                   f"GR-CVaR {ci(x['gr_cvar'])} ({x['gr_cvar']['positive']} of {x['gr_cvar']['runs']} "
-                  f"above 0), p Wilcoxon {x['gr_cvar']['p_wilcoxon']:.4f} (Holm over "
+                  f"above 0, {arm['gr_cvar_zero_seeds']} exactly 0), "
+                  f"p Wilcoxon {x['gr_cvar']['p_wilcoxon']:.4f} (Holm over "
                   f"{len(fam['tests'])}: {fam['p_wilcoxon']['holm'][key]:.4f}), p t "
                   f"{x['gr_cvar']['p_t']:.4f}; GR-VaR {ci(x['gr_var'])}; mean return "
                   f"{ci(x['mean_return_change'])} against GAIL.", "",

@@ -202,13 +202,13 @@ def test_variants_train_as_arms_beside_gail_each_tabled_against_it_then_combined
         two = b["arms"][which]["episodes_4"]["per_seed"]["2"]
         assert arm["per_seed"]["2"]["gail"]["cvar"] == two["gail"]["cvar"]["value"]
         assert arm["per_seed"]["2"]["mean_return_change"] == 0.0  # the twins are still equal
-        assert arm["across_seeds"]["gr_cvar"]["runs"] == 4
+        assert arm["across_seeds"]["gr_cvar"]["runs"] == 4 and arm["gr_cvar_zero_seeds"] == 4
         assert arm["across_seeds"]["gr_cvar"]["p_wilcoxon"] == 1.0
     fam = json.loads((res / "family.json").read_text())
     assert fam["tests"] == ["reacher/rail-authors", "reacher/rail-paper"]
     assert fam["p_wilcoxon"]["holm"] == {k: 1.0 for k in fam["tests"]}
     md = (res / "reacher.md").read_text()
-    assert md.count("| 2 | ") == 2 and "## rail-authors" in md
+    assert md.count("\n| 2 | ") == 2 and "## rail-authors" in md and "4 exactly 0" in md
     assert all((res / f"reacher-{f}.png").stat().st_size > 0 for f in ("histogram", "convergence"))
     # refused: batches of another experiment, shared seeds, a batch without its episodes
     t = json.loads((res / "batch-b" / "table.json").read_text())
