@@ -68,10 +68,12 @@ def test_the_authors_term_raises_every_pairs_reward_where_eq_8_lowers_the_tails(
     # one batch for all three: the rollout does not depend on the discriminator's term
     state = learner.init_state(configs["none"], reacher, jax.random.PRNGKey(3))
     state, ep = jax.jit(learner.make_phases(configs["none"], reacher, reacher_demos[0]).rollout)(state)
+    # the term is the state's setting (HParams), as a sweep's members hold theirs: one program
+    # serves the authors' and eq. 8's (none leaves the term out of the program)
+    disc = {mode: jax.jit(learner.make_phases(configs[mode], reacher, reacher_demos[0]).discriminator)
+            for mode in ("none", "exact")}
     for mode, cfg in configs.items():
-        p = learner.make_phases(cfg, reacher, reacher_demos[0])
-        # the term is the state's setting (HParams), as a sweep's members hold theirs
-        new, _, _, m = jax.jit(p.discriminator)(state.replace(hp=learner.hparams(cfg)), ep)
+        new, _, _, m = disc["none" if mode == "none" else "exact"](state.replace(hp=learner.hparams(cfg)), ep)
         expert = expert_data.flat(expert_data.subsample(reacher_demos[0], cfg.expert_subsample))
         after[mode] = _mean_rewards(cfg, learner.make_nets(cfg, reacher), new, new.disc, ep, expert)
         if mode != "none":
@@ -102,21 +104,24 @@ def test_variant_authors_sets_the_authors_choices_and_a_given_key_wins():
     assert Config().variant == "paper" and parse_overrides([]).disc_cvar_grad == "exact"
 
 
-@pytest.mark.parametrize("nu, tail", [(1.0, 0.0), (-1e6, 1.0)])
-def test_metrics_say_whether_the_term_acts(reacher, reacher_demos, nu, tail):
-    cfg = dataclasses.replace(EPISODES, nu_init=nu).resolved()
+def test_metrics_say_whether_the_term_acts(reacher, reacher_demos):
+    """ν above every R ≤ 0 (nothing in the tail) and far below (everything in it), one step
+    each; ν₀ enters only the state, so one compiled step serves both."""
+    cfg = dataclasses.replace(EPISODES, nu_init=1.0).resolved()
     step = jax.jit(learner.make_train_step(cfg, reacher, reacher_demos[0]))
-    _, m = step(learner.init_state(cfg, reacher, jax.random.PRNGKey(0)))
-    m = {k: float(v) for k, v in m.items()}
-    # the logged ν is after its step, ∂H_α/∂ν = 1 − (share in the tail)/(1 − α)
-    assert m["train/nu"] == pytest.approx(nu - cfg.nu_lr * (1 - tail / (1 - cfg.alpha)), rel=1e-6)
-    assert m["train/cvar_tail_frac"] == tail
-    assert m["train/cost_max"] <= 0.0 and np.isfinite(m["train/cost_max"])
-    if tail == 0.0:  # ν above every R ≤ 0: no weight, and H_α = ν
-        assert m["train/cvar_weight_mean"] == 0.0
-        assert m["train/disc_cvar_term"] == pytest.approx(-cfg.lambda_cvar * nu)
-    else:
-        assert m["train/cvar_weight_mean"] > 0.0
+    for nu, tail in ((1.0, 0.0), (-1e6, 1.0)):
+        state = learner.init_state(dataclasses.replace(cfg, nu_init=nu), reacher, jax.random.PRNGKey(0))
+        _, m = step(state)
+        m = {k: float(v) for k, v in m.items()}
+        # the logged ν is after its step, ∂H_α/∂ν = 1 − (share in the tail)/(1 − α)
+        assert m["train/nu"] == pytest.approx(nu - cfg.nu_lr * (1 - tail / (1 - cfg.alpha)), rel=1e-6)
+        assert m["train/cvar_tail_frac"] == tail
+        assert m["train/cost_max"] <= 0.0 and np.isfinite(m["train/cost_max"])
+        if tail == 0.0:  # ν above every R ≤ 0: no weight, and H_α = ν
+            assert m["train/cvar_weight_mean"] == 0.0
+            assert m["train/disc_cvar_term"] == pytest.approx(-cfg.lambda_cvar * nu)
+        else:
+            assert m["train/cvar_weight_mean"] > 0.0
 
 
 def test_one_sweep_trains_gail_and_both_variants_each_as_its_own_run(reacher, reacher_demos):

@@ -74,7 +74,7 @@ def test_unreadable_files(tmp_path):
 
 def test_shipped_reacher_demos_match_env(reacher, reacher_demos):
     d, meta = reacher_demos
-    assert d.obs.shape[1:] == (50, reacher.observation_size)
+    assert d.obs.shape[1:] == (50, envs.observation_size(reacher))
     assert d.act.shape[1:] == (50, reacher.action_size)
     assert meta["env"] == "reacher" and meta["obs_size"] == 11 and meta["act_size"] == 2
     assert json.dumps(meta)
@@ -85,7 +85,7 @@ def test_every_shipped_npz_matches_its_env(name):
     # strict: sizes, lengths, NaN
     d, meta = demonstrations.load(demonstrations.SHIPPED / name / "demos.npz", name)
     env, task = envs.make(name), envs.task(name)
-    assert d.obs.shape[1:] == (task.episode_length, env.observation_size)
+    assert d.obs.shape[1:] == (task.episode_length, envs.observation_size(env))
     assert d.act.shape[1:] == (task.episode_length, env.action_size)
     assert d.obs.shape[0] >= task.expert_trajectories
     assert meta["env"] == name
