@@ -112,8 +112,9 @@ def test_every_shipped_recipe_can_regenerate_for_its_env(name):
     assert act.shape == (1, env.action_size) and np.isfinite(act).all()
 
 
-def test_a_built_wheel_carries_every_shipped_expert_file(tmp_path):
+def test_a_built_wheel_carries_every_shipped_expert_file_and_trains_installed(tmp_path):
     """The experts are package data: an installed (not editable) rail_jax finds them."""
+    import os
     import shutil
     import subprocess
     import sys
@@ -131,3 +132,19 @@ def test_a_built_wheel_carries_every_shipped_expert_file(tmp_path):
     inside = set(zipfile.ZipFile(wheel).namelist())
     shipped = {str(p.relative_to(root)) for p in demonstrations.SHIPPED.rglob("*") if p.is_file()}
     assert shipped and shipped <= inside, sorted(shipped - inside)[:5]
+    # installed from the wheel (its dependencies are this environment's) and run from another
+    # folder: the installed package, not this checkout, trains from its own shipped experts
+    site, elsewhere = tmp_path / "site", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index",
+                    "--target", str(site), str(wheel)], check=True)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    where = subprocess.run([sys.executable, "-c", "import rail_jax; print(rail_jax.__file__)"],
+                           cwd=elsewhere, env=env, capture_output=True, text=True, check=True)
+    assert where.stdout.startswith(str(site)), where.stdout
+    run = subprocess.run([sys.executable, "-m", "rail_jax.train", "env=reacher", "iterations=2",
+                          "num_envs=4", "segment_steps=25", "value_steps=1", "out=run"],
+                         cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    rows = (elsewhere / "run" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(r)["iteration"] for r in rows] == [1, 2]

@@ -82,11 +82,6 @@ def _logs(out: Path, n: int) -> list[list[dict]]:
             for i in range(n)]
 
 
-def _member(out: Path, i: int) -> tuple[float, int]:
-    rec = json.loads((out / f"member-{i:02d}" / "config.json").read_text())
-    return rec["lambda_cvar"], rec["seed"]
-
-
 def test_a_sweep_over_four_devices_equals_one_device(tmp_path):
     """Every logged figure but the timings, equal up to float sums: the members never exchange
     data (the rollout's stop test, a psum over members, decides nothing with fixed-length
@@ -103,19 +98,6 @@ def test_a_sweep_over_four_devices_equals_one_device(tmp_path):
     for a_member, b_member in zip(_logs(tmp_path / "one", n), _logs(tmp_path / "four", n), strict=True):
         _equal_logs(a_member, b_member)
     assert not (tmp_path / "four" / f"member-{n:02d}").exists()
-    # eight members, two a device and no padding (the six's program, so compiled once): each
-    # of the six among them equals its twin on one device (a sweep's members are independent
-    # runs)
-    even = _sweep(tmp_path / "even", "lambda_cvar=0,0.25", "seeds=4")
-    assert even.returncode == 0, even.stderr
-    assert "padding" not in even.stdout
-    ones = _logs(tmp_path / "one", n)
-    twin = {_member(tmp_path / "one", i): ones[i] for i in range(n)}
-    pairs = [(twin[m], rows) for j, rows in enumerate(_logs(tmp_path / "even", 8))
-             if (m := _member(tmp_path / "even", j)) in twin]
-    assert len(pairs) == n
-    for a_rows, b_rows in pairs:
-        _equal_logs(a_rows, b_rows)
     # the same sweep as one program of two processes, three members each: equal too, and
     # written once, by process 0
     two = _two_processes(tmp_path / "two", "sweep", *grid)
@@ -184,6 +166,12 @@ assert pad == 2 and s.x.shape == (8, 3), (pad, s.x.shape)
 assert len(s.x.sharding.device_set) == 4
 assert [len(sh.data) for sh in s.x.addressable_shards] == [2, 2, 2, 2]
 np.testing.assert_array_equal(np.asarray(s.x)[6:], np.asarray(s.x)[[5, 5]])
+# eight members, two a device: no padding (the six's program, whose members the sweep test
+# finds equal to their one-device twins)
+even, pad8 = members.spread(S(jnp.zeros(8, jnp.int32), jnp.arange(24.0).reshape(8, 3)))
+assert pad8 == 0 and even.x.shape == (8, 3) and len(even.x.sharding.device_set) == 4
+assert [len(sh.data) for sh in even.x.addressable_shards] == [2, 2, 2, 2]
+np.testing.assert_array_equal(np.asarray(even.x), np.arange(24.0).reshape(8, 3))
 one, pad1 = members.spread(S(jnp.zeros(6, jnp.int32), jnp.zeros((6, 3))), devices=1)
 assert pad1 == 0 and len(one.x.sharding.device_set) == 1
 """

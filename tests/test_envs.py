@@ -2,6 +2,7 @@ import os
 from importlib import metadata
 from pathlib import Path
 
+import jax
 import pytest
 
 import rail_jax
@@ -20,7 +21,8 @@ def test_task_uses_its_solver_setting(name):
 
 
 def test_observation_size_is_brax_s_without_its_eager_reset(reacher):
-    assert envs.observation_size(reacher) == reacher.observation_size == 11
+    # a real reset's observation (jitted: brax's own property resets eagerly, 30 s here)
+    assert envs.observation_size(reacher) == jax.jit(reacher.reset)(jax.random.PRNGKey(0)).obs.shape[-1] == 11
     maps = Path("/proc/self/maps")
     if not maps.exists():
         pytest.skip("counts Linux memory mappings")
