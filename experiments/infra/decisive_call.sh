@@ -13,7 +13,7 @@ case $1 in humanoid) every=50 ;; *) every=25 ;; esac
 name=$1-s$2
 mkdir -p $OUT/$name
 nvidia-smi --query-gpu=name --format=csv,noheader > $OUT/card.txt
-timeout -s INT 590 python experiments/reproduce.py env=$1 seed=$2 seeds=$3 variants=paper,authors \
+timeout -s INT 560 python experiments/reproduce.py env=$1 seed=$2 seeds=$3 variants=paper,authors \
     many=2000 last=3 checkpoint_every=$every max_seconds=$4 work=/tmp/decisive/$name \
     out=$OUT/$name "${@:5}" > $OUT/log.txt 2>&1
 echo rc=$?
