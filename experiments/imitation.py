@@ -5,18 +5,21 @@ OUT/NAME.json (the keys issue 73 lists), OUT/NAME.png and the seed-0 policies as
 directories OUT/NAME/gail/ and OUT/NAME/rail/ (policy and normalizers only).
 
     python experiments/imitation.py env=hopper [seeds=3] [parts=members,evaluate,single,ppo] \
-        [max_seconds=S] [episodes=1000] [out=experiments/results/imitation] [key=value ...]
+        [max_seconds=S] [episodes=1000] [out=experiments/results/imitation] [work=DIR] \
+        [key=value ...]
 
 Other key=value pairs are rail_jax.train's settings (iterations=..., num_envs=...). The parts
 write OUT/NAME.json as each ends, and `members` keeps every member's policy (seed 0 at
 OUT/NAME/gail/ and OUT/NAME/rail/, other seeds under OUT/NAME/seeds/), so `parts=evaluate`
-(or `single`, `ppo`) in a later command adds to what an earlier one left.
+(or `single`, `ppo`) in a later command adds to what an earlier one left. With work=DIR a
+members command that stopped early is continued by the same command again.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -31,6 +34,7 @@ from rail_jax import checkpoint, demonstrations, envs, learner, options, policie
 from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
 from rail_jax.members import Member
 from rail_jax.options import at_least, option
+from rail_jax.rundir import RunStopped
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +45,10 @@ class Args:
     max_seconds: float | None = option(None, "stop the sweep (and PPO) after this many seconds")
     episodes: int = option(1000, "evaluation episodes of each member", check=at_least(2))
     out: str = option("experiments/results/imitation", "the results folder")
+    work: str | None = option(
+        None, "the sweep's working folder; none: a temporary one, gone at the end. Given, a "
+        "members command stopped early (max_seconds, Ctrl-C, a time limit's SIGINT) leaves a "
+        "resumable sweep there, and the same command again continues it")
 
 
 EXPERTS = Path(__file__).parent / "results" / "experts.json"
@@ -107,10 +115,17 @@ def policy_dir(out: Path, task: str, algorithm: str, seed: int) -> Path:
 
 def members_part(cfg: Config, seeds: int, max_seconds, expert_return: float,
                  work: Path, out: Path) -> list[dict]:
-    """GAIL and RAIL x seeds as one sweep; each member's curve, and its policy kept."""
+    """GAIL and RAIL x seeds as one sweep, continued if `work` holds it already; each member's
+    curve, and its policy kept."""
     ms = ([Member(0.0, cfg.alpha, s) for s in range(seeds)]
           + [Member(cfg.lambda_cvar, cfg.alpha, s) for s in range(seeds)])
-    scfg = dataclasses.replace(cfg, out=str(work / "sweep"))
+    sweep = work / "sweep"
+    scfg = dataclasses.replace(cfg, out=str(sweep))
+    if (sweep / "sweep.json").exists():
+        scfg, held = runs.resumed_sweep(str(sweep), [])
+        if held != ms or dataclasses.replace(scfg, out=None, resume=None) != cfg:
+            raise ConfigError(f"work: {sweep} holds another sweep (other members or settings); "
+                              f"give another work= folder")
     runs.train_sweep(scfg, ms, max_seconds=max_seconds, command=" ".join(sys.argv))
     rows = []
     for i, m in enumerate(ms):
@@ -135,6 +150,7 @@ def evaluate_part(task: str, members: list[dict], episodes: int, out: Path) -> N
 def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict:
     """One GAIL run alone, as a user runs it, timed from the command's start."""
     run_dir = work / "single"
+    shutil.rmtree(run_dir, ignore_errors=True)  # a kept work folder's earlier single run
     cmd = [sys.executable, "-m", "rail_jax.train", f"env={cfg.env}", "lambda_cvar=0",
            f"out={run_dir}", *argv]
     t0 = time.time()
@@ -226,10 +242,19 @@ def main(argv: list[str]) -> int:
         plot(out / f"{cfg.env}.png", result)
 
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
+        work = Path(tool["work"] or tmp)
         if "members" in parts:
-            result["members"] = members_part(cfg, tool["seeds"], max_seconds, expert_return,
-                                             work, out)
+            try:
+                result["members"] = members_part(cfg, tool["seeds"], max_seconds, expert_return,
+                                                 work, out)
+            except ConfigError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+            except RunStopped as e:
+                again = "the same command continues it" if tool["work"] else \
+                    "its temporary folder is gone; give work=DIR to keep a stopped sweep"
+                print(f"{e}\n{again}", file=sys.stderr)
+                return e.code
             save()
         if "evaluate" in parts and result.get("members"):
             evaluate_part(cfg.env, result["members"], tool["episodes"], out)

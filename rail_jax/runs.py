@@ -308,7 +308,8 @@ class Grid:
                         check=at_least(1))
 
 
-def _resumed_sweep(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
+def resumed_sweep(run_dir: str, argv: list[str]) -> tuple[Config, list[Member]]:
+    """The config (run_dir's own under argv's overrides) and members of a sweep to resume."""
     path = Path(run_dir) / "sweep.json"
     try:
         saved = json.loads(path.read_text())
@@ -341,7 +342,7 @@ def parse_sweep(argv: list[str]) -> tuple[Config, list[Member]]:
     if cfg.resume is not None:
         if own:
             raise ConfigError(f"{own[0].partition('=')[0]}: a resumed sweep keeps its members")
-        return _resumed_sweep(cfg.resume, rest)
+        return resumed_sweep(cfg.resume, rest)
     cfg = cfg.resolved()
     if cfg.out is None:
         cfg = dataclasses.replace(cfg, out=f"runs/sweep-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}")

@@ -12,12 +12,21 @@ from rail_jax import policies
 imitation = load("imitation")
 
 
-def test_members_keep_their_policies_and_a_later_command_evaluates_them(tmp_path):
+def test_members_keep_their_policies_and_a_later_command_evaluates_them(tmp_path, capsys):
     # reproduce's toy sweep (GAIL and RAIL, seed 0), so the two tests share one program
     argv = ["env=reacher", "seeds=1", "episodes=4", "num_envs=4", "segment_steps=50",
             "iterations=2", f"out={tmp_path}"]
-    assert imitation.main(argv + ["parts=members"]) == 0
+    # stopped by its clock after iteration 1, the sweep stays in work=; the same command again
+    # continues it to the end, with the first command's curve
+    work = [f"work={tmp_path / 'work'}", "max_seconds=0", "parts=members"]
+    assert imitation.main(argv + work) == 0
+    cut = json.loads((tmp_path / "reacher.json").read_text())
+    assert [m["iterations"] for m in cut["members"]] == [1, 1]
+    assert imitation.main(["env=reacher", "seeds=2", *argv[2:], *work]) == 2
+    assert "holds another sweep" in capsys.readouterr().err
+    assert imitation.main(argv + work) == 0
     first = json.loads((tmp_path / "reacher.json").read_text())
+    assert [m["curve"][0] for m in first["members"]] == [m["curve"][0] for m in cut["members"]]
     assert [(m["algorithm"], m["seed"], m["mean_return"]) for m in first["members"]] == [
         ("gail", 0, None), ("rail", 0, None)]
     assert [m["iterations"] for m in first["members"]] == [2, 2]
