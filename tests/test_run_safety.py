@@ -150,8 +150,8 @@ def _wait_for(path: Path, lines: int, p: subprocess.Popen):
         time.sleep(0.5)
 
 
+# train and sweep share the loop and its signal handling: each signal once, each tool once
 @pytest.mark.parametrize("tool, sig, code", [("train", signal.SIGINT, 130),
-                                             ("train", signal.SIGTERM, 143),
                                              ("sweep", signal.SIGTERM, 143)])
 def test_a_signal_stops_after_the_iteration_with_a_checkpoint(tmp_path, sig, code, tool):
     run = tmp_path / "run"
