@@ -94,7 +94,7 @@ class Config:
     hidden: int = option(100, "width of both hidden layers of every network", check=POSITIVE)
     disc_lr: float | None = option(
         None, "the discriminator's Adam step size; none: the task's (openai/imitation's 0.01, "
-        "but walker2d and humanoid 0.0001: docs/imitation.md)", check=above(0))
+        "but halfcheetah, walker2d and humanoid 0.0001: docs/imitation.md)", check=above(0))
     disc_steps: int = option(1, "discriminator Adam steps an iteration", check=POSITIVE)
     disc_ent_coef: float = option(0.001, "the discriminator's entropy bonus", check=at_least(0))
     disc_cvar_grad: str = option(
