@@ -80,26 +80,32 @@ def check_resume(cfg: Config) -> int:
 
 
 class Progress:
-    """One line an iteration: speed, elapsed time and an ETA from the iterations after the
+    """One line an iteration: elapsed time, then speed and an ETA from the iterations after the
     first of this command (which includes compiling), then the learning figures."""
 
     def __init__(self, total: int):
         self.total, self.first = total, None
 
-    def __call__(self, it: int, m: dict) -> None:
-        wall = m["train/wall_s"]
+    def timing(self, it: int, wall: float, steps: float, steps_per_s: float) -> str:
+        """Elapsed time, s/it and ETA, and env steps/s: averaged over this command's iterations
+        after its first, since one iteration's own figure swings (the one after a checkpoint
+        waits for the state's transfer to the host); the first iteration's own before that."""
         if self.first is None:
-            self.first = (it, wall)
-        i0, w0 = self.first
+            self.first = (it, wall, steps)
+        i0, w0, s0 = self.first
         if it > i0:
             per = (wall - w0) / (it - i0)
             timing = f"{per:6.2f} s/it | ETA {_clock(per * (self.total - it))}"
+            steps_per_s = (steps - s0) / max(wall - w0, 1e-9)
         else:
             timing = "first iteration (compiles)"
-        print(f"it {it:>5}/{self.total} | {_clock(wall)} | {timing} | {m['train/steps_per_s']:>9,.0f} "
-              f"env steps/s | return {m['train/return_mean']:9.2f} | CVaR0.9 cost "
-              f"{m['train/true_cost_cvar']:9.2f} | nu {m['train/nu']:8.3f} | kl {m['train/kl']:.4f}",
-              flush=True)
+        return f"{_clock(wall)} | {timing} | {steps_per_s:>10,.0f} env steps/s"
+
+    def __call__(self, it: int, m: dict) -> None:
+        timing = self.timing(it, m["train/wall_s"], m["train/env_steps"], m["train/steps_per_s"])
+        print(f"it {it:>5}/{self.total} | {timing} | return {m['train/return_mean']:9.2f} | "
+              f"CVaR0.9 cost {m['train/true_cost_cvar']:9.2f} | nu {m['train/nu']:8.3f} | "
+              f"kl {m['train/kl']:.4f}", flush=True)
 
 
 def _clock(seconds: float) -> str:
@@ -190,13 +196,16 @@ def train_sweep(cfg: Config, ms: list[Member], expert=None, progress=True,
     # while it ran
     started = provenance.record(command or " ".join(sys.argv))
 
+    clock = Progress(cfg.iterations)
+
     def show(it, m):
         if progress:
             ret = m["train/return_mean"]  # NaN in members where no episode ended
             mean = ret[np.isfinite(ret)].mean() if np.isfinite(ret).any() else np.nan
-            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | "
-                  f"{m['train/steps_per_s'].sum():>10,.0f} env steps/s | return {mean:9.2f}",
-                  flush=True)
+            timing = clock.timing(it, m["train/wall_s"].max(), m["train/env_steps"].sum(),
+                                  m["train/steps_per_s"].sum())
+            print(f"it {it:>5}/{cfg.iterations} | {len(ms)} members | {timing} | return "
+                  f"{mean:9.2f}", flush=True)
 
     if pad and progress and writes:
         print(f"{len(ms)} members over {len(ms) + pad} slots on "

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from rail_jax import demonstrations, options, train
+from rail_jax import demonstrations, options, runs, train
 from rail_jax.config import Config
 from rail_jax.options import ConfigError, at_least, option, within
 
@@ -156,3 +156,20 @@ def test_disc_lr_takes_the_tasks_preset_unless_given():
     assert Config(env="halfcheetah").resolved().disc_lr == 1e-4
     assert Config(env="hopper").resolved().disc_lr == 0.01  # openai/imitation's
     assert parse_overrides(["env=humanoid", "disc_lr=0.01"]).resolved().disc_lr == 0.01
+
+
+def test_progress_averages_speed_after_the_first_iteration(capsys):
+    """The first line shows its own rate (compile included); later ones the mean over the
+    iterations since, not one iteration's swing (a checkpoint's transfer slows the next)."""
+    show = runs.Progress(total=10)
+    m = lambda wall, steps, sps: {"train/wall_s": wall, "train/env_steps": steps,  # noqa: E731
+                                  "train/steps_per_s": sps, "train/return_mean": 1.0,
+                                  "train/true_cost_cvar": -2.0, "train/nu": 0.5, "train/kl": 0.01}
+    show(1, m(60.0, 1000.0, 17.0))
+    show(2, m(61.0, 2000.0, 1000.0))
+    show(3, m(64.0, 3000.0, 333.0))  # a slow iteration: 3 s
+    first, second, third = capsys.readouterr().out.splitlines()
+    assert "first iteration (compiles)" in first and "17 env steps/s" in first
+    assert "1.00 s/it" in second and "ETA 0:00:08" in second and "1,000 env steps/s" in second
+    assert "2.00 s/it" in third and "ETA 0:00:14" in third and " 500 env steps/s" in third
+    assert third.startswith("it     3/10 | 0:01:04 |")
