@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rail_jax import checkpoint, demonstrations, envs, learner, options, policies, ppo, provenance, runs
+from rail_jax.compile_cache import enable as enable_compile_cache
 from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
 from rail_jax.members import Member
 from rail_jax.options import at_least, option
@@ -207,6 +208,7 @@ def main(argv: list[str]) -> int:
     if options.wants_help(argv):
         print(options.help_text("python experiments/imitation.py", Args, Config))
         return 0
+    enable_compile_cache()
     own, rest = options.split(argv, Args)
     try:
         tool = dataclasses.asdict(options.parse(Args, own))

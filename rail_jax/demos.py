@@ -10,7 +10,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from rail_jax import demonstrations, envs, policies
+from rail_jax import compile_cache, demonstrations, envs, policies
 from rail_jax.options import ConfigError, at_least, help_text, option, parse, wants_help
 from rail_jax.rundir import Signals, exit_code
 
@@ -34,6 +34,7 @@ def main(argv: list[str]) -> int:
     if wants_help(argv):
         print(help_text("python -m rail_jax.demos", Args))
         return 0
+    compile_cache.enable()
     try:
         with Signals(graceful=False):
             a = parse(Args, argv)

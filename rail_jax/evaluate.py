@@ -20,7 +20,7 @@ from pathlib import Path
 
 import jax
 
-from rail_jax import policies
+from rail_jax import compile_cache, policies
 from rail_jax.demonstrations import SHIPPED
 from rail_jax.options import ConfigError, at_least, help_text, option, parse, wants_help
 from rail_jax.report import report, table
@@ -43,6 +43,7 @@ def main(argv: list[str]) -> int:
     if wants_help(argv):
         print(help_text("python -m rail_jax.evaluate", Args))
         return 0
+    compile_cache.enable()
     try:
         with Signals(graceful=False):
             a = parse(Args, argv)

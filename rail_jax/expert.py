@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from rail_jax import envs, ppo, provenance
+from rail_jax import compile_cache, envs, ppo, provenance
 from rail_jax.options import ConfigError, above, at_least, help_text, option, parse, wants_help
 from rail_jax.rundir import EXIT_SIGNAL, Signals, exit_code, write_atomic
 
@@ -120,6 +120,7 @@ def main(argv: list[str]) -> int:
     if wants_help(argv):
         print(help_text("python -m rail_jax.expert", Args))
         return 0
+    compile_cache.enable()
     command = "python -m rail_jax.expert " + " ".join(argv)
     try:
         a = parse(Args, argv)

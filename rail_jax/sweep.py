@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 
-from rail_jax import demonstrations, distributed, options, rundir
+from rail_jax import compile_cache, demonstrations, distributed, options, rundir
 from rail_jax.config import Config, ConfigError
 from rail_jax.options import wants_help
 from rail_jax.rundir import RunStopped
@@ -29,6 +29,7 @@ def main(argv: list[str]) -> int:
         print(options.help_text("python -m rail_jax.sweep", Grid, Config, usage="lambda_cvar=L1,L2,.. "
                                 "[alpha=A1,..] [disc_lr=R1,..] [seeds=N] [key=value ...]"))
         return 0
+    compile_cache.enable()
     try:
         cfg, ms = parse_sweep(argv)
         distributed.initialize(cfg)  # before anything touches a device

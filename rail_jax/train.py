@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from rail_jax import demonstrations, distributed, rundir
+from rail_jax import compile_cache, demonstrations, distributed, rundir
 from rail_jax.config import ConfigError, help_text
 from rail_jax.options import wants_help
 from rail_jax.rundir import RunStopped
@@ -22,6 +22,7 @@ def main(argv: list[str]) -> int:
     if wants_help(argv):
         print(help_text("python -m rail_jax.train"))
         return 0
+    compile_cache.enable()
     try:
         cfg = load_config(argv)
         distributed.initialize(cfg)  # before anything touches a device
