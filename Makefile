@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 # demonstrations, 64 envs of one 50-step episode an iteration (3,200 pairs; the default batch is
 # 50,000, for a GPU); RAIL at Table 1's lambda_cvar: python -m rail_jax.train env=reacher.
 run: $(STAMP)
-	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 segment_steps=50 iterations=200 out=runs/reacher-gail
+	$(BIN)/python -m rail_jax.train env=reacher lambda_cvar=0 num_envs=64 segment_steps=50 iterations=200
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=40
