@@ -97,10 +97,6 @@ class Config:
         "but halfcheetah, walker2d and humanoid 0.0001: docs/imitation.md)", check=above(0))
     disc_steps: int = option(1, "discriminator Adam steps an iteration", check=POSITIVE)
     disc_ent_coef: float = option(0.001, "the discriminator's entropy bonus", check=at_least(0))
-    disc_max_accuracy: float = option(
-        1.0, "a discriminator step is skipped when D's accuracy on the batch it would fit is above "
-        "this, so a winning D waits for the policy (1: never; openai/imitation has no such rule)",
-        check=within(0.5, 1, (False, True)))
     disc_cvar_grad: str = option(
         "exact", "the discriminator's CVaR term: exact: autodiff of eq. 8's estimator; paper: "
         "Appendix A.1's gradient; authors: the authors' code's term, of the opposite sign "

@@ -199,12 +199,8 @@ def _update_disc(cfg, nets, state, ep: Episodes, expert, with_cvar: bool, n_chun
     def step(carry, _):
         params, opt = carry
         (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
-        updates, new_opt = disc_tx.update(grads, opt, params)
-        # a D that already tells the sides apart this well keeps its weights (and Adam's
-        # moments), so the reward it gives stays one the policy can still climb
-        keep = aux[0] > cfg.disc_max_accuracy
-        return jax.tree.map(lambda old, new: jnp.where(keep, old, new), (params, opt),
-                            (optax.apply_updates(params, updates), new_opt)), (loss, aux)
+        updates, opt = disc_tx.update(grads, opt, params)
+        return (optax.apply_updates(params, updates), opt), (loss, aux)
 
     (params, opt), (loss, (acc, term)) = jax.lax.scan(step, (state.disc, state.disc_opt), None,
                                                       length=cfg.disc_steps)

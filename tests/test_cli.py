@@ -83,7 +83,6 @@ def test_options_split_takes_a_commands_own_keys():
     (["alpha=1.0"], "alpha: must be in (0, 1)"),
     (["alpha=0"], "alpha: must be in (0, 1)"),
     (["lambda_cvar=-0.1"], "lambda_cvar: must be >= 0"),
-    (["disc_max_accuracy=0.5"], "disc_max_accuracy: must be in (0.5, 1]"),
     (["num_envs=0"], "num_envs: must be >= 1"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),

@@ -56,27 +56,6 @@ def test_lambda_zero_is_gail_exactly(reacher, reacher_demos):
     assert not np.allclose(ravel(c.disc), ravel(a.disc))
 
 
-def test_a_discriminator_past_its_accuracy_bound_keeps_its_weights(reacher, reacher_demos):
-    """disc_max_accuracy=0.6: on the first batch D is right on 34 % of the pairs, below the
-    bound, so the step is the default's exactly; on the second it is right on 76 %, so D and
-    its Adam state stay as they were while the policy steps on, on the held D's reward."""
-    d = reacher_demos[0]
-    cfg = dataclasses.replace(TINY, lambda_cvar=0.0, nu_init=None)  # test_lambda_zero's program
-    s0 = learner.init_state(cfg, reacher, jax.random.PRNGKey(1))
-    free, held = _step(cfg, reacher, d), _step(dataclasses.replace(cfg, disc_max_accuracy=0.6),
-                                               reacher, d)
-    a, m = free(s0)
-    b, m_held = held(s0)
-    assert float(m["train/disc_accuracy"]) < 0.6
-    np.testing.assert_array_equal(ravel((b.disc, b.disc_opt)), ravel((a.disc, a.disc_opt)))
-    a2, m2 = free(a)
-    b2, _ = held(a)
-    assert float(m2["train/disc_accuracy"]) > 0.6
-    assert not np.allclose(ravel(a2.disc), ravel(a.disc))  # the bound is what held it
-    np.testing.assert_array_equal(ravel((b2.disc, b2.disc_opt)), ravel((a.disc, a.disc_opt)))
-    assert not np.allclose(ravel(b2.policy), ravel(a.policy))  # on the held D's reward
-
-
 def ravel(tree):
     return np.concatenate([np.ravel(x) for x in jax.tree.leaves(tree)])
 
