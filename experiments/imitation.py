@@ -163,21 +163,27 @@ def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict
                 curve=curve(run_dir))
 
 
-def ppo_part(task: str, target: float, max_seconds) -> dict:
-    """brax's PPO on the true reward: wall seconds (compile included) to `target`."""
+def ppo_part(task: str, target: float, goal_return: float, max_seconds) -> dict:
+    """brax's PPO on the true reward: wall seconds (compile included) to `target` (the
+    imitators' return) and to `goal_return` (issue 73's goal), each its first evaluation there."""
     points, t0 = [], time.time()
 
     def progress(step, m):
         points.append([int(step), time.time() - t0, float(m.get("eval/episode_reward", np.nan))])
         print(f"ppo {step:>12,} steps {points[-1][1]:7.1f} s return {points[-1][2]:9.2f}", flush=True)
 
-    overrides = {}
+    overrides = {"num_evals": 20}  # brax's default, 1, evaluates only at the end: no time to goal
     if max_seconds:  # brax's PPO has no wall-clock stop; bound its steps by a rough rate
         overrides["num_timesteps"] = min(ppo.PUBLISHED[task]["num_timesteps"], int(max_seconds * 4e5))
     ppo.train(task, progress_fn=progress, **overrides)
-    reached = next((p for p in points if p[2] >= target), None)
-    return {"return": target, "wall_s": None if reached is None else reached[1],
-            "steps": None if reached is None else reached[0], "curve": points}
+
+    def first_at(value):
+        step, wall, _ = next((p for p in points if p[2] >= value), (None, None, None))
+        return step, wall
+
+    (steps, wall), (goal_steps, goal_wall) = first_at(target), first_at(goal_return)
+    return {"return": target, "wall_s": wall, "steps": steps, "goal_return": goal_return,
+            "goal_wall_s": goal_wall, "goal_steps": goal_steps, "curve": points}
 
 
 def plot(path: Path, result: dict) -> None:
@@ -268,7 +274,7 @@ def main(argv: list[str]) -> int:
             gail = [m["mean_return"] for m in result.get("members", [])
                     if m["algorithm"] == "gail" and m["mean_return"] is not None]
             target = float(np.mean(gail)) if gail else goal(cfg.env, expert_return)
-            result["ppo"] = ppo_part(cfg.env, target, max_seconds)
+            result["ppo"] = ppo_part(cfg.env, target, goal(cfg.env, expert_return), max_seconds)
             save()
     for m in result.get("members", []):
         score = "not evaluated" if m["mean_return"] is None else \

@@ -51,3 +51,24 @@ def test_evaluate_alone_needs_the_members_results(tmp_path, capsys):
     assert imitation.main(["env=reacher", "parts=evaluate", f"out={tmp_path}"]) == 2
     assert "parts=members trains its members" in capsys.readouterr().err
     assert not (tmp_path / "reacher.json").exists()
+
+
+def test_ppo_part_times_the_first_evaluation_at_each_return(monkeypatch):
+    seen = {}
+
+    def fake_train(task, progress_fn, **overrides):
+        seen.update(overrides, task=task)
+        for step, ret in [(0, 10.0), (100, 95.0), (200, 80.0), (300, 120.0)]:
+            progress_fn(step, {"eval/episode_reward": ret})
+
+    monkeypatch.setattr(imitation.ppo, "train", fake_train)
+    r = imitation.ppo_part("hopper", target=110.0, goal_return=90.0, max_seconds=10)
+    # several evaluations, or the only one is at the end; the steps bounded by max_seconds
+    assert seen["task"] == "hopper" and seen["num_evals"] > 1
+    assert seen["num_timesteps"] == 4_000_000
+    assert (r["goal_steps"], r["steps"]) == (100, 300)
+    assert r["goal_wall_s"] <= r["wall_s"] and [p[0] for p in r["curve"]] == [0, 100, 200, 300]
+    seen.clear()
+    never = imitation.ppo_part("hopper", target=1e9, goal_return=1e9, max_seconds=None)
+    assert never["wall_s"] is None and never["goal_wall_s"] is None
+    assert "num_timesteps" not in seen  # the published budget
