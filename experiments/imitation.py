@@ -12,7 +12,7 @@ Other key=value pairs are rail_jax.train's settings (iterations=..., num_envs=..
 write OUT/NAME.json as each ends, and `members` keeps every member's policy (seed 0 at
 OUT/NAME/gail/ and OUT/NAME/rail/, other seeds under OUT/NAME/seeds/), so `parts=evaluate`
 (or `single`, `ppo`) in a later command adds to what an earlier one left. With work=DIR a
-members command that stopped early is continued by the same command again.
+members or ppo command that stopped early is continued by the same command again.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rail_jax import checkpoint, demonstrations, envs, learner, options, policies, ppo, provenance, runs
+from rail_jax import checkpoint, demonstrations, envs, expert, learner, options, policies, provenance, runs
 from rail_jax.compile_cache import enable as enable_compile_cache
 from rail_jax.config import Config, ConfigError, parse_overrides, to_dict
 from rail_jax.members import Member
@@ -163,27 +163,37 @@ def single_part(cfg: Config, argv: list[str], episodes: int, work: Path) -> dict
                 curve=curve(run_dir))
 
 
-def ppo_part(task: str, target: float, goal_return: float, max_seconds) -> dict:
-    """brax's PPO on the true reward: wall seconds (compile included) to `target` (the
-    imitators' return) and to `goal_return` (issue 73's goal), each its first evaluation there."""
-    points, t0 = [], time.time()
+def ppo_part(task: str, target: float, goal_return: float, max_seconds, work: Path) -> dict:
+    """brax's PPO on the true reward (`rail_jax.expert`, in work/ppo, so that the same command
+    continues it where one command is too short): its wall seconds, compile and evaluations
+    included and summed over the commands, to `target` (the imitators' return) and to
+    `goal_return` (issue 73's goal), each its first evaluation there. It stops once both are
+    reached, at `max_seconds` (the first evaluation past them), or at brax's published steps."""
+    out = work / "ppo"
 
-    def progress(step, m):
-        points.append([int(step), time.time() - t0, float(m.get("eval/episode_reward", np.nan))])
-        print(f"ppo {step:>12,} steps {points[-1][1]:7.1f} s return {points[-1][2]:9.2f}", flush=True)
+    def curve() -> list[list[float]]:
+        path = out / "metrics.jsonl"
+        rows = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+        return [[r["env_steps"], r["wall_s"], r.get("eval/episode_reward", np.nan)] for r in rows]
 
-    overrides = {"num_evals": 20}  # brax's default, 1, evaluates only at the end: no time to goal
-    if max_seconds:  # brax's PPO has no wall-clock stop; bound its steps by a rough rate
-        overrides["num_timesteps"] = min(ppo.PUBLISHED[task]["num_timesteps"], int(max_seconds * 4e5))
-    ppo.train(task, progress_fn=progress, **overrides)
+    def reached() -> bool:
+        points = curve()
+        return bool(points) and max(p[2] for p in points) >= max(target, goal_return)
+
+    if not reached():
+        expert.train(task, out, max_seconds=max_seconds, stop=reached,
+                     command="rail_jax.expert.train (experiments/imitation.py parts=ppo)")
+    points = curve()
 
     def first_at(value):
         step, wall, _ = next((p for p in points if p[2] >= value), (None, None, None))
         return step, wall
 
     (steps, wall), (goal_steps, goal_wall) = first_at(target), first_at(goal_return)
+    segments = json.loads((out / "expert.json").read_text())["segments"]
     return {"return": target, "wall_s": wall, "steps": steps, "goal_return": goal_return,
-            "goal_wall_s": goal_wall, "goal_steps": goal_steps, "curve": points}
+            "goal_wall_s": goal_wall, "goal_steps": goal_steps, "commands": len(segments),
+            "cards": sorted({g["card"] for g in segments}), "curve": points}
 
 
 def plot(path: Path, result: dict) -> None:
@@ -274,7 +284,8 @@ def main(argv: list[str]) -> int:
             gail = [m["mean_return"] for m in result.get("members", [])
                     if m["algorithm"] == "gail" and m["mean_return"] is not None]
             target = float(np.mean(gail)) if gail else goal(cfg.env, expert_return)
-            result["ppo"] = ppo_part(cfg.env, target, goal(cfg.env, expert_return), max_seconds)
+            result["ppo"] = ppo_part(cfg.env, target, goal(cfg.env, expert_return), max_seconds,
+                                     work)
             save()
     for m in result.get("members", []):
         score = "not evaluated" if m["mean_return"] is None else \

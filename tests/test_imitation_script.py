@@ -53,22 +53,29 @@ def test_evaluate_alone_needs_the_members_results(tmp_path, capsys):
     assert not (tmp_path / "reacher.json").exists()
 
 
-def test_ppo_part_times_the_first_evaluation_at_each_return(monkeypatch):
-    seen = {}
+def test_ppo_part_times_the_first_evaluation_at_each_return_and_continues(monkeypatch, tmp_path):
+    calls = []
+    evals = iter([(1_000, 10.0), (2_000, 95.0), (3_000, 80.0), (4_000, 120.0), (5_000, 130.0)])
 
-    def fake_train(task, progress_fn, **overrides):
-        seen.update(overrides, task=task)
-        for step, ret in [(0, 10.0), (100, 95.0), (200, 80.0), (300, 120.0)]:
-            progress_fn(step, {"eval/episode_reward": ret})
+    def fake_train(task, seed, progress_fn, policy_params_fn, num_evals, num_timesteps, **kw):
+        calls.append(dict(task=task, num_evals=num_evals, num_timesteps=num_timesteps))
+        done = 0
+        for step, ret in evals:  # brax's steps count from this command's start
+            done = step - (calls[0]["num_timesteps"] - num_timesteps)
+            progress_fn(done, {"eval/episode_reward": ret})
 
-    monkeypatch.setattr(imitation.ppo, "train", fake_train)
-    r = imitation.ppo_part("hopper", target=110.0, goal_return=90.0, max_seconds=10)
-    # several evaluations, or the only one is at the end; the steps bounded by max_seconds
-    assert seen["task"] == "hopper" and seen["num_evals"] > 1
-    assert seen["num_timesteps"] == 4_000_000
-    assert (r["goal_steps"], r["steps"]) == (100, 300)
-    assert r["goal_wall_s"] <= r["wall_s"] and [p[0] for p in r["curve"]] == [0, 100, 200, 300]
-    seen.clear()
-    never = imitation.ppo_part("hopper", target=1e9, goal_return=1e9, max_seconds=None)
-    assert never["wall_s"] is None and never["goal_wall_s"] is None
-    assert "num_timesteps" not in seen  # the published budget
+    monkeypatch.setattr(imitation.expert.ppo, "train", fake_train)
+    # stopped by its clock at the first evaluation: the goal not yet reached
+    r = imitation.ppo_part("hopper", target=110.0, goal_return=90.0, max_seconds=0, work=tmp_path)
+    assert calls[0]["num_evals"] > 1  # brax's default evaluates only at the end
+    assert (r["goal_wall_s"], r["wall_s"], r["commands"]) == (None, None, 1)
+    # the same command continues, from the steps done, and stops once both returns are reached
+    r = imitation.ppo_part("hopper", target=110.0, goal_return=90.0, max_seconds=None,
+                           work=tmp_path)
+    assert calls[1]["num_timesteps"] == calls[0]["num_timesteps"] - 1_000
+    assert (r["goal_steps"], r["steps"], r["commands"]) == (2_000, 4_000, 2)
+    assert [p[0] for p in r["curve"]] == [1_000, 2_000, 3_000, 4_000]
+    assert r["goal_wall_s"] <= r["wall_s"] and r["cards"]
+    # reached already: a third command trains nothing
+    assert imitation.ppo_part("hopper", 110.0, 90.0, None, tmp_path)["curve"] == r["curve"]
+    assert len(calls) == 2
