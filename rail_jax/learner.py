@@ -267,7 +267,8 @@ def _update_policy(cfg, nets, state, ep: Episodes, adv, n_chunks: int, live=None
     surrogate, kl, entropy, theta0, unravel = policy_objectives(cfg, nets, state, ep, adv,
                                                                 n_chunks, live)
     theta, info = trpo.trpo_step(surrogate, kl, theta0, cfg.max_kl, cfg.cg_damping,
-                                 cfg.cg_iters, cfg.line_search_steps)
+                                 cfg.cg_iters, cfg.line_search_steps, cfg.kl_wall,
+                                 cfg.accept_ratio)
     return unravel(theta), info, entropy(theta)
 
 

@@ -1,8 +1,15 @@
 """Trust Region Policy Optimization (Schulman et al. 2015) on flat parameter vectors, in jax.lax.
 
 The policy step of paper Algorithm 1: a natural-gradient step on the surrogate, scaled to the
-max-KL boundary, then a backtracking line search that keeps the old parameters unless a
-candidate both improves the surrogate and satisfies the KL constraint.
+max-KL boundary of the KL's quadratic model, then a backtracking line search that keeps the old
+parameters unless a candidate both improves the surrogate enough and stays inside a KL wall.
+
+The wall and "enough" are openai/imitation's `ngstep` (policyopt/optim.py) by choice:
+there a candidate may reach 2·max_kl (its "hard KL wall") and must gain at least 0.1 of the
+gain the surrogate's gradient predicts for it (`btlinesearch`'s accept_ratio). The quadratic
+model underestimates the KL of a step that shrinks the policy's std (the KL's cubic term), so a
+wall at max_kl itself rejects the full step whenever the std falls and takes half of it, a
+quarter of the KL.
 """
 
 from __future__ import annotations
@@ -52,15 +59,19 @@ def conjugate_gradient(matvec: Callable, b: jax.Array, iters: int) -> jax.Array:
 
 
 def line_search(surrogate: Callable, kl_fn: Callable, theta, full_step, max_kl: float,
-                max_backtracks: int, shrink: float = 0.5):
-    """Tries θ + shrink^k·full_step for k = 0, 1, …; returns the first candidate that improves
-    the surrogate with mean KL ≤ max_kl, or θ itself (explicitly) if none does."""
+                max_backtracks: int, shrink: float = 0.5, accept_ratio: float = 0.0,
+                expected: jax.Array | float = 0.0):
+    """Tries θ + t·full_step for t = shrink^k, k = 0, 1, …; returns the first candidate that
+    improves the surrogate by more than 0 and by at least accept_ratio · t · `expected` (the
+    full step's first-order gain) with mean KL ≤ max_kl, or θ itself (explicitly) if none does."""
     base = surrogate(theta)
 
     def evaluate(k):
-        cand = theta + shrink ** k.astype(theta.dtype) * full_step
+        t = shrink ** k.astype(theta.dtype)
+        cand = theta + t * full_step
         kl, gain = kl_fn(cand), surrogate(cand) - base
-        ok = jnp.isfinite(gain) & jnp.isfinite(kl) & (gain > 0) & (kl <= max_kl)
+        ok = (jnp.isfinite(gain) & jnp.isfinite(kl) & (gain > 0)
+              & (gain >= accept_ratio * t * expected) & (kl <= max_kl))
         return cand, ok, kl, gain
 
     def cond(carry):
@@ -80,13 +91,16 @@ def line_search(surrogate: Callable, kl_fn: Callable, theta, full_step, max_kl: 
 
 
 def trpo_step(surrogate: Callable, kl_fn: Callable, theta: jax.Array, max_kl: float,
-              damping: float, cg_iters: int, max_backtracks: int):
-    """One TRPO update of the flat parameters θ, maximizing `surrogate` subject to
-    mean KL(π_θ_old || π_θ) ≤ max_kl; kl_fn(θ_old) must be 0."""
+              damping: float, cg_iters: int, max_backtracks: int, kl_wall: float = 1.0,
+              accept_ratio: float = 0.0):
+    """One TRPO update of the flat parameters θ, maximizing `surrogate` with the step scaled to
+    mean KL(π_θ_old || π_θ) = max_kl in the KL's quadratic model; the line search accepts up
+    to kl_wall · max_kl and a gain of accept_ratio of the predicted one. kl_fn(θ_old) must be 0."""
     g = jax.grad(surrogate)(theta)
     fvp = fisher_vector_product(kl_fn, theta, damping)
     direction = conjugate_gradient(fvp, g, cg_iters)
     shs = jnp.vdot(direction, fvp(direction))
     scale = jnp.sqrt(2.0 * max_kl / jnp.maximum(shs, 1e-12))
     full_step = jnp.where(jnp.isfinite(scale), scale, 0.0) * direction
-    return line_search(surrogate, kl_fn, theta, full_step, max_kl, max_backtracks)
+    return line_search(surrogate, kl_fn, theta, full_step, kl_wall * max_kl, max_backtracks,
+                       accept_ratio=accept_ratio, expected=jnp.vdot(g, full_step))
