@@ -84,6 +84,8 @@ def test_options_split_takes_a_commands_own_keys():
     (["alpha=0"], "alpha: must be in (0, 1)"),
     (["lambda_cvar=-0.1"], "lambda_cvar: must be >= 0"),
     (["num_envs=0"], "num_envs: must be >= 1"),
+    (["kl_wall=0.5"], "kl_wall: must be >= 1"),
+    (["accept_ratio=1"], "accept_ratio: must be in [0, 1)"),
     (["env=ant"], "env: must be one of reacher, halfcheetah, hopper, walker2d, humanoid"),
     (["expert=/nonexistent/demos.npz"], "expert: /nonexistent/demos.npz: no such file"),
     (["nu_scale_by_lambda=maybe"], "nu_scale_by_lambda: expected true or false"),

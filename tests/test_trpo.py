@@ -84,3 +84,44 @@ def test_policy_log_std_starts_where_asked_in_both_parameterizations():
         mean1, log_std1 = shifted.apply(norm, params1, obs)
         np.testing.assert_array_equal(mean1, mean0)
         np.testing.assert_allclose(log_std1, log_std0 - 1.5, rtol=0, atol=1e-6)
+
+
+def _btlinesearch(f, x0, g, dx, accept_ratio, max_steps=10, shrink=0.5):
+    """openai/imitation's rule (policyopt/optim.py), in plain Python for maximizing f: the
+    first t = shrink^k whose gain is at least accept_ratio of the linear prediction t·g·dx."""
+    t = 1.0
+    for _ in range(max_steps):
+        if f(x0 + t * dx) - f(x0) >= accept_ratio * t * g * dx and f(x0 + t * dx) > f(x0):
+            return t
+        t *= shrink
+    return None
+
+
+def test_line_search_wants_the_share_of_the_predicted_gain_the_reference_does():
+    theta, full_step = jnp.array([0.0]), jnp.array([4.0])
+    surrogate = lambda t: -jnp.sum((t - 1.0) ** 2)  # noqa: E731  the full step overshoots
+    kl = lambda t: jnp.zeros(())  # noqa: E731
+    expected = float(jnp.vdot(jax.grad(surrogate)(theta), full_step))  # 8
+    for ratio in (0.0, 0.1, 0.6, 0.9):
+        new, info = trpo.line_search(surrogate, kl, theta, full_step, max_kl=1.0,
+                                     max_backtracks=10, accept_ratio=ratio, expected=expected)
+        t = _btlinesearch(lambda x: -(x - 1.0) ** 2, 0.0, 2.0, 4.0, ratio)
+        assert bool(info.accepted)
+        np.testing.assert_allclose(new, [4.0 * t], rtol=1e-6)
+    # 0.6 asks more than a quarter step gives (1 of a predicted 2): an eighth is taken
+    assert _btlinesearch(lambda x: -(x - 1.0) ** 2, 0.0, 2.0, 4.0, 0.6) == 0.125
+
+
+def test_a_kl_wall_above_max_kl_takes_the_full_step_the_quadratic_model_underrates():
+    theta = jnp.zeros(3)
+    direction = jnp.array([1.0, -2.0, 0.5])
+    surrogate = lambda t: jnp.vdot(direction, t)  # noqa: E731
+    # Hessian 2·I at θ, so the step is scaled by the quadratic part alone; the quartic part
+    # makes the full step's KL 0.014, above max_kl = 0.01 and below 2·max_kl
+    kl = lambda t: jnp.sum((t - theta) ** 2) + 50.0 * jnp.sum((t - theta) ** 2) ** 2  # noqa: E731
+    args = dict(max_kl=0.01, damping=0.1, cg_iters=10, max_backtracks=10)
+    _, paper = trpo.trpo_step(surrogate, kl, theta, **args)
+    _, wall2 = trpo.trpo_step(surrogate, kl, theta, kl_wall=2.0, **args)
+    assert int(paper.backtracks) == 2 and float(paper.kl) < 0.01 / 3
+    assert int(wall2.backtracks) == 1 and 0.01 < float(wall2.kl) < 0.02
+    np.testing.assert_allclose(float(wall2.kl), 0.01 / 1.05 + 50 * (0.01 / 1.05) ** 2, rtol=1e-4)
