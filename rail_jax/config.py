@@ -80,11 +80,11 @@ class Config:
     cg_iters: int = option(10, "conjugate-gradient iterations of a TRPO step", check=POSITIVE)
     line_search_steps: int = option(10, "backtracking steps of TRPO's line search", check=POSITIVE)
     kl_wall: float = option(
-        1.0, "the line search rejects a step of mean KL above kl_wall × max_kl (openai/imitation: "
-        "2, its 'hard KL wall'; 1: TRPO's constraint as the paper states it)", check=at_least(1))
+        2.0, "the line search rejects a step of mean KL above kl_wall × max_kl (openai/imitation's "
+        "'hard KL wall', 2; 1: TRPO's constraint as the paper states it)", check=at_least(1))
     accept_ratio: float = option(
-        0.0, "the line search wants at least this share of the gain the surrogate's gradient "
-        "predicts for a step (openai/imitation's accept_ratio: 0.1; 0: any gain)",
+        0.1, "the line search wants at least this share of the gain the surrogate's gradient "
+        "predicts for a step (openai/imitation's accept_ratio, 0.1; 0: any gain)",
         check=within(0, 1, (True, False)))
     policy_std: str = option(
         "param", "param: a state-independent log-std vector, as the authors' code "

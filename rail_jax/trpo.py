@@ -4,12 +4,12 @@ The policy step of paper Algorithm 1: a natural-gradient step on the surrogate, 
 max-KL boundary of the KL's quadratic model, then a backtracking line search that keeps the old
 parameters unless a candidate both improves the surrogate enough and stays inside a KL wall.
 
-The wall and "enough" are openai/imitation's `ngstep` (policyopt/optim.py) by choice:
-there a candidate may reach 2·max_kl (its "hard KL wall") and must gain at least 0.1 of the
-gain the surrogate's gradient predicts for it (`btlinesearch`'s accept_ratio). The quadratic
-model underestimates the KL of a step that shrinks the policy's std (the KL's cubic term), so a
-wall at max_kl itself rejects the full step whenever the std falls and takes half of it, a
-quarter of the KL.
+The wall and "enough" are openai/imitation's `ngstep` (policyopt/optim.py) by default (the
+config's kl_wall and accept_ratio): a candidate may reach 2·max_kl (its "hard KL wall") and
+must gain at least 0.1 of the gain the surrogate's gradient predicts for it (`btlinesearch`'s
+accept_ratio). The quadratic model underestimates the KL of a step that shrinks the policy's
+std, so a wall at max_kl itself (kl_wall=1, the constraint as TRPO's paper states it) rejects
+the full step whenever the std falls fast and takes half of it, a quarter of the KL.
 """
 
 from __future__ import annotations
