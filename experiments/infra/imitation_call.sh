@@ -1,8 +1,9 @@
 # experiments/imitation.py on the device tool's GPU, for ENV with its sweep stopped after SECONDS:
 #   bash experiments/infra/imitation_call.sh ENV SECONDS [KEY=VALUE ...]
 # KEY=VALUE go to imitation.py after its defaults here (seeds=1 parts=members), so later ones win.
-# The sweep lives in /tmp/imitation-work/ENV, which stays while the machine is warm: a call cut
-# short (its clock, or this script's time limit) is continued by the same call again. Every 20 s
+# The sweep (and parts=ppo's brax PPO, in its ppo/ folder) lives in /tmp/imitation-work/ENV, which
+# stays while the machine is warm: a call cut short (its clock, or this script's time limit) is
+# continued by the same call again. Every 20 s
 # each member's metrics.jsonl is copied to $OUT/live/, so a cut call still returns its curves;
 # the kept policies come back as $OUT/ENV-policies.tgz (orbax's folders are too deep for $OUT).
 # The results and policies live in /tmp/imitation-work/ENV-results, started from the committed
